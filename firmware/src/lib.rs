@@ -1,0 +1,9 @@
+//! slung's portable flight core.
+//!
+//! Sans-I/O: the core takes inputs and the time, and returns outputs. It is
+//! `no_std` and heap-free so the same code runs in the `slungd` daemon, on a
+//! microcontroller, in lockstep simulation and in log replay.
+#![cfg_attr(not(feature = "std"), no_std)]
+#![forbid(unsafe_code)]
+
+pub use slung_proto as proto;

@@ -1,0 +1,1 @@
+//! hil: closes the loop between the firmware core, the emulated autopilots and logs.
