@@ -7,3 +7,18 @@
 #![forbid(unsafe_code)]
 
 pub use slung_proto as proto;
+pub mod config;
+pub mod coordination;
+pub mod core;
+pub mod formation;
+pub mod log;
+pub mod offboard;
+pub mod phase;
+pub mod safety;
+pub mod trajectory;
+pub mod estimator;
+pub mod vision;
+
+pub use crate::config::CoreConfig;
+pub use crate::core::{Core, GroundCommand, Inputs, Outputs};
+pub use crate::phase::Phase;

@@ -37,8 +37,36 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let (name, issue) = match cli.command {
         Command::Serve { .. } => ("serve", 4),
-        Command::Bench { .. } => ("bench", 3),
+        Command::Bench { json } => return bench(json),
     };
     eprintln!("slung-sim {name}: not built yet (issue {issue})");
     ExitCode::FAILURE
+}
+
+/// `slung-sim bench [--json]`: DESIGN.md §6, `{"cases":[{"name","cable","links","drones","dt_s",
+/// "sim_s","wall_s","realtime_factor"}]}`.
+fn bench(json: bool) -> ExitCode {
+    use slung_host_sim::world::bench;
+    let mut cases = Vec::new();
+    for (name, model, links, drones, sim_s) in bench::default_cases() {
+        match bench::run_case(name, model, links, drones, sim_s) {
+            Ok(c) => {
+                if !json {
+                    println!(
+                        "{:<28} dt {:.4} s  sim {:>6.1} s  wall {:>7.3} s  {:>8.0}x real time",
+                        c.name, c.dt_s, c.sim_s, c.wall_s, c.realtime_factor
+                    );
+                }
+                cases.push(c);
+            }
+            Err(e) => {
+                eprintln!("slung-sim bench: {e:#}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    if json {
+        println!("{}", serde_json::json!({ "cases": cases }));
+    }
+    ExitCode::SUCCESS
 }

@@ -10,10 +10,12 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
-#[cfg(feature = "std")]
+#[cfg(any(feature = "std", test))]
 extern crate std;
 
+pub mod mavlink_map;
 pub mod wire;
+pub mod xrce_serial;
 
 /// The generated message types, one per `msg/*.msg` file.
 pub mod msg {
@@ -22,3 +24,4 @@ pub mod msg {
 
 pub use msg::AnyMessage;
 pub use wire::{Message, WireError};
+pub mod ulog;

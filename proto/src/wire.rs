@@ -285,3 +285,104 @@ fn decode_with<M: Message>(buf: &[u8], layout: Layout) -> Result<M, WireError> {
     }
     Ok(message)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{AnyMessage, FlightPhase, MAX_CDR_SIZE, MAX_PACKED_SIZE, VehicleOdometry};
+    use proptest::prelude::*;
+
+    #[test]
+    fn vehicle_odometry_cdr_layout_matches_px4_bridge_padding() {
+        // By hand: u64 u64 u8 | pad 3 | f32[3] f32[4] | u8 | pad 3 | f32[3] x5 | u8 i8 = 114 bytes,
+        // the ucdr_topic_size_vehicle_odometry() of PX4's generated bridge code.
+        assert_eq!(VehicleOdometry::CDR_SIZE, 114);
+        assert_eq!(VehicleOdometry::PACKED_SIZE, 8 + 8 + 1 + 12 + 16 + 1 + 12 * 5 + 2);
+        let odometry = VehicleOdometry {
+            timestamp: 0x0102_0304_0506_0708,
+            pose_frame: VehicleOdometry::POSE_FRAME_NED,
+            position: [1.0, 2.0, -3.0],
+            quality: -1,
+            ..Default::default()
+        };
+        let mut buf = [0xAAu8; 200];
+        let len = odometry.encode_cdr(&mut buf).unwrap();
+        assert_eq!(len, 114);
+        assert_eq!(&buf[..8], &0x0102_0304_0506_0708u64.to_le_bytes());
+        assert_eq!(buf[16], 1);
+        assert_eq!(&buf[17..20], &[0, 0, 0], "padding is zeroed");
+        assert_eq!(&buf[20..24], &1.0f32.to_le_bytes());
+        assert_eq!(&buf[28..32], &(-3.0f32).to_le_bytes());
+        assert_eq!(buf[113], 0xFF);
+        assert_eq!(VehicleOdometry::decode_cdr(&buf[..len]).unwrap(), odometry);
+    }
+
+    #[test]
+    fn short_buffer_error_names_type_field_and_offset() {
+        let mut buf = [0u8; 18];
+        let err = VehicleOdometry::default().encode_cdr(&mut buf).unwrap_err();
+        assert_eq!(err.kind, WireErrorKind::BufferFull);
+        assert_eq!((err.type_name, err.field, err.offset), ("VehicleOdometry", "position", 17));
+        use std::string::ToString;
+        assert_eq!(err.to_string(), "VehicleOdometry.position at byte 17: output buffer full");
+    }
+
+    #[test]
+    fn truncated_and_overlong_input_are_refused() {
+        let mut buf = [0u8; 64];
+        let len = FlightPhase::default().encode_cdr(&mut buf).unwrap();
+        let err = FlightPhase::decode_cdr(&buf[..len - 1]).unwrap_err();
+        assert_eq!((err.kind, err.field), (WireErrorKind::Truncated, "reason"));
+        let err = FlightPhase::decode_cdr(&buf[..len + 1]).unwrap_err();
+        assert_eq!((err.kind, err.offset), (WireErrorKind::TrailingBytes, len));
+        let err = FlightPhase::decode_cdr_encapsulated(&[0x01, 0x00, 0, 0]).unwrap_err();
+        assert_eq!(err.kind, WireErrorKind::BadEncapsulation);
+    }
+
+    #[test]
+    fn unknown_type_name_is_an_error() {
+        assert_eq!(AnyMessage::decode_cdr("NoSuchMessage", &[]).unwrap_err().kind, WireErrorKind::UnknownType);
+    }
+
+    fn any_record() -> impl Strategy<Value = (&'static str, std::vec::Vec<u8>)> {
+        proptest::sample::select(AnyMessage::TYPE_NAMES).prop_flat_map(|name| {
+            let size = packed_size_of(name);
+            (Just(name), proptest::collection::vec(any::<u8>(), size))
+        })
+    }
+
+    fn packed_size_of(name: &str) -> usize {
+        // A zeroed record decodes to the default message; its length is the packed size.
+        (0..=MAX_PACKED_SIZE)
+            .find(|&n| AnyMessage::decode_ulog(name, &[0u8; MAX_PACKED_SIZE][..n]).is_ok())
+            .expect("every type decodes from a zeroed record of its size")
+    }
+
+    proptest! {
+        #[test]
+        fn every_message_round_trips_through_cdr_and_ulog((name, record) in any_record()) {
+            let message = AnyMessage::decode_ulog(name, &record).unwrap();
+            prop_assert_eq!(message.type_name(), name);
+            // Bools read any non-zero byte as true and write 1, so compare against the canonical record.
+            let mut canonical = [0u8; MAX_PACKED_SIZE];
+            let len = message.encode_ulog(&mut canonical).unwrap();
+            prop_assert_eq!(len, record.len());
+            let mut cdr = [0u8; MAX_CDR_SIZE];
+            let n = message.encode_cdr(&mut cdr).unwrap();
+            let back = AnyMessage::decode_cdr(name, &cdr[..n]).unwrap();
+            // Bytes, not values, are compared: NaN payloads must survive bit for bit.
+            let mut packed = [0u8; MAX_PACKED_SIZE];
+            let m = back.encode_ulog(&mut packed).unwrap();
+            prop_assert_eq!(&packed[..m], &canonical[..len]);
+        }
+
+        #[test]
+        fn decoding_arbitrary_bytes_never_panics(
+            name in proptest::sample::select(AnyMessage::TYPE_NAMES),
+            bytes in proptest::collection::vec(any::<u8>(), 0..400),
+        ) {
+            let _ = AnyMessage::decode_cdr(name, &bytes);
+            let _ = AnyMessage::decode_ulog(name, &bytes);
+        }
+    }
+}

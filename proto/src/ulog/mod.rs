@@ -16,6 +16,10 @@ pub mod writer;
 #[cfg(feature = "std")]
 pub mod file;
 
+#[cfg(all(test, feature = "std"))]
+mod testlog;
+
+
 pub use error::UlogError;
 pub use message::{FileHeader, FlagBits, InfoValue, UlogMessage};
 
