@@ -21,19 +21,97 @@ struct Primitive {
 }
 
 const PRIMITIVES: &[Primitive] = &[
-    Primitive { msg: "bool", rust: "bool", ulog: "bool", size: 1, zero: "false" },
-    Primitive { msg: "char", rust: "u8", ulog: "char", size: 1, zero: "0" },
-    Primitive { msg: "byte", rust: "u8", ulog: "uint8_t", size: 1, zero: "0" },
-    Primitive { msg: "uint8", rust: "u8", ulog: "uint8_t", size: 1, zero: "0" },
-    Primitive { msg: "int8", rust: "i8", ulog: "int8_t", size: 1, zero: "0" },
-    Primitive { msg: "uint16", rust: "u16", ulog: "uint16_t", size: 2, zero: "0" },
-    Primitive { msg: "int16", rust: "i16", ulog: "int16_t", size: 2, zero: "0" },
-    Primitive { msg: "uint32", rust: "u32", ulog: "uint32_t", size: 4, zero: "0" },
-    Primitive { msg: "int32", rust: "i32", ulog: "int32_t", size: 4, zero: "0" },
-    Primitive { msg: "uint64", rust: "u64", ulog: "uint64_t", size: 8, zero: "0" },
-    Primitive { msg: "int64", rust: "i64", ulog: "int64_t", size: 8, zero: "0" },
-    Primitive { msg: "float32", rust: "f32", ulog: "float", size: 4, zero: "0.0" },
-    Primitive { msg: "float64", rust: "f64", ulog: "double", size: 8, zero: "0.0" },
+    Primitive {
+        msg: "bool",
+        rust: "bool",
+        ulog: "bool",
+        size: 1,
+        zero: "false",
+    },
+    Primitive {
+        msg: "char",
+        rust: "u8",
+        ulog: "char",
+        size: 1,
+        zero: "0",
+    },
+    Primitive {
+        msg: "byte",
+        rust: "u8",
+        ulog: "uint8_t",
+        size: 1,
+        zero: "0",
+    },
+    Primitive {
+        msg: "uint8",
+        rust: "u8",
+        ulog: "uint8_t",
+        size: 1,
+        zero: "0",
+    },
+    Primitive {
+        msg: "int8",
+        rust: "i8",
+        ulog: "int8_t",
+        size: 1,
+        zero: "0",
+    },
+    Primitive {
+        msg: "uint16",
+        rust: "u16",
+        ulog: "uint16_t",
+        size: 2,
+        zero: "0",
+    },
+    Primitive {
+        msg: "int16",
+        rust: "i16",
+        ulog: "int16_t",
+        size: 2,
+        zero: "0",
+    },
+    Primitive {
+        msg: "uint32",
+        rust: "u32",
+        ulog: "uint32_t",
+        size: 4,
+        zero: "0",
+    },
+    Primitive {
+        msg: "int32",
+        rust: "i32",
+        ulog: "int32_t",
+        size: 4,
+        zero: "0",
+    },
+    Primitive {
+        msg: "uint64",
+        rust: "u64",
+        ulog: "uint64_t",
+        size: 8,
+        zero: "0",
+    },
+    Primitive {
+        msg: "int64",
+        rust: "i64",
+        ulog: "int64_t",
+        size: 8,
+        zero: "0",
+    },
+    Primitive {
+        msg: "float32",
+        rust: "f32",
+        ulog: "float",
+        size: 4,
+        zero: "0.0",
+    },
+    Primitive {
+        msg: "float64",
+        rust: "f64",
+        ulog: "double",
+        size: 8,
+        zero: "0.0",
+    },
 ];
 
 struct Field {
@@ -57,7 +135,8 @@ struct MessageSpec {
 }
 
 fn main() {
-    let msg_dir = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR")).join("msg");
+    let msg_dir =
+        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR")).join("msg");
     println!("cargo:rerun-if-changed={}", msg_dir.display());
 
     let mut paths: Vec<PathBuf> = fs::read_dir(&msg_dir)
@@ -70,7 +149,10 @@ fn main() {
     let specs: Vec<MessageSpec> = paths.iter().map(|p| parse_msg(p)).collect();
     let mut out = String::new();
     for spec in &specs {
-        println!("cargo:rerun-if-changed={}", msg_dir.join(format!("{}.msg", spec.type_name)).display());
+        println!(
+            "cargo:rerun-if-changed={}",
+            msg_dir.join(format!("{}.msg", spec.type_name)).display()
+        );
         emit_message(&mut out, spec);
     }
     emit_any(&mut out, &specs);
@@ -91,7 +173,11 @@ fn primitive(name: &str, path: &Path, line_no: usize) -> Primitive {
 
 fn parse_msg(path: &Path) -> MessageSpec {
     let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let type_name = path.file_stem().and_then(|s| s.to_str()).expect("a UTF-8 file name").to_string();
+    let type_name = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .expect("a UTF-8 file name")
+        .to_string();
     let mut spec = MessageSpec {
         topics: Vec::new(),
         doc: Vec::new(),
@@ -133,13 +219,20 @@ fn parse_msg(path: &Path) -> MessageSpec {
             Some((base, len)) => {
                 let len = len.trim_end_matches(']');
                 let len: usize = len.parse().unwrap_or_else(|_| {
-                    panic!("{}:{line_no}: array length `{len}` must be a fixed number", path.display())
+                    panic!(
+                        "{}:{line_no}: array length `{len}` must be a fixed number",
+                        path.display()
+                    )
                 });
                 (base, Some(len))
             }
             None => (ty, None),
         };
-        spec.fields.push(Field { name: rest.to_string(), ty: primitive(base, path, line_no), array_len });
+        spec.fields.push(Field {
+            name: rest.to_string(),
+            ty: primitive(base, path, line_no),
+            array_len,
+        });
     }
     let first = spec.fields.first();
     assert!(
@@ -212,7 +305,11 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
     }
     writeln!(out, "}}\n").unwrap();
 
-    writeln!(out, "impl Default for {name} {{\n    fn default() -> Self {{\n        Self {{").unwrap();
+    writeln!(
+        out,
+        "impl Default for {name} {{\n    fn default() -> Self {{\n        Self {{"
+    )
+    .unwrap();
     for field in &spec.fields {
         let zero = match field.array_len {
             Some(n) => format!("[{}; {n}]", field.ty.zero),
@@ -242,7 +339,12 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
 
     writeln!(out, "impl crate::wire::Message for {name} {{").unwrap();
     writeln!(out, "    const TYPE_NAME: &'static str = {name:?};").unwrap();
-    writeln!(out, "    const TOPICS: &'static [&'static str] = &[{}];", topics.join(", ")).unwrap();
+    writeln!(
+        out,
+        "    const TOPICS: &'static [&'static str] = &[{}];",
+        topics.join(", ")
+    )
+    .unwrap();
     writeln!(out, "    const ULOG_FIELDS: &'static str = {ulog_fields:?};").unwrap();
     writeln!(out, "    const CDR_SIZE: usize = {};", cdr_size(&spec.fields)).unwrap();
     writeln!(out, "    const PACKED_SIZE: usize = {};", packed_size(&spec.fields)).unwrap();
@@ -252,7 +354,13 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
     )
     .unwrap();
     for field in &spec.fields {
-        writeln!(out, "        e.field({name:?}, {:?}, &self.{})?;", field.name, ident(&field.name)).unwrap();
+        writeln!(
+            out,
+            "        e.field({name:?}, {:?}, &self.{})?;",
+            field.name,
+            ident(&field.name)
+        )
+        .unwrap();
     }
     writeln!(out, "        Ok(())\n    }}").unwrap();
     writeln!(
@@ -262,7 +370,13 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
     .unwrap();
     writeln!(out, "        Ok(Self {{").unwrap();
     for field in &spec.fields {
-        writeln!(out, "            {}: d.field({name:?}, {:?})?,", ident(&field.name), field.name).unwrap();
+        writeln!(
+            out,
+            "            {}: d.field({name:?}, {:?})?,",
+            ident(&field.name),
+            field.name
+        )
+        .unwrap();
     }
     writeln!(out, "        }})\n    }}\n}}\n").unwrap();
 }
@@ -273,13 +387,20 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     let max_packed = specs.iter().map(|s| packed_size(&s.fields)).max().unwrap_or(0);
     writeln!(out, "/// The largest XCDR1 payload of any message, for sizing buffers.").unwrap();
     writeln!(out, "pub const MAX_CDR_SIZE: usize = {max_cdr};").unwrap();
-    writeln!(out, "/// The largest ULog data record of any message (without its header).").unwrap();
+    writeln!(
+        out,
+        "/// The largest ULog data record of any message (without its header)."
+    )
+    .unwrap();
     writeln!(out, "pub const MAX_PACKED_SIZE: usize = {max_packed};\n").unwrap();
 
     let mut by_topic = BTreeMap::new();
     for spec in specs {
         for topic in &spec.topics {
-            assert!(by_topic.insert(topic.clone(), spec.type_name.clone()).is_none(), "topic {topic} defined twice");
+            assert!(
+                by_topic.insert(topic.clone(), spec.type_name.clone()).is_none(),
+                "topic {topic} defined twice"
+            );
         }
     }
 
@@ -296,30 +417,52 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     writeln!(out, "impl AnyMessage {{").unwrap();
     writeln!(out, "    /// Every message type name, in definition-file order.").unwrap();
     let names: Vec<String> = specs.iter().map(|s| format!("{:?}", s.type_name)).collect();
-    writeln!(out, "    pub const TYPE_NAMES: &'static [&'static str] = &[{}];", names.join(", ")).unwrap();
+    writeln!(
+        out,
+        "    pub const TYPE_NAMES: &'static [&'static str] = &[{}];",
+        names.join(", ")
+    )
+    .unwrap();
 
     writeln!(out, "    /// The message's type name, as its `.msg` file is named.").unwrap();
-    writeln!(out, "    pub fn type_name(&self) -> &'static str {{\n        match self {{").unwrap();
+    writeln!(
+        out,
+        "    pub fn type_name(&self) -> &'static str {{\n        match self {{"
+    )
+    .unwrap();
     for spec in specs {
         writeln!(out, "            Self::{0}(_) => {0:?},", spec.type_name).unwrap();
     }
     writeln!(out, "        }}\n    }}").unwrap();
 
     writeln!(out, "    /// The type that a PX4 or slung topic name carries.").unwrap();
-    writeln!(out, "    pub fn type_of_topic(topic: &str) -> Option<&'static str> {{\n        match topic {{").unwrap();
+    writeln!(
+        out,
+        "    pub fn type_of_topic(topic: &str) -> Option<&'static str> {{\n        match topic {{"
+    )
+    .unwrap();
     for (topic, ty) in &by_topic {
         writeln!(out, "            {topic:?} => Some({ty:?}),").unwrap();
     }
     writeln!(out, "            _ => None,\n        }}\n    }}").unwrap();
 
-    writeln!(out, "    /// XCDR1 little-endian, as PX4's uXRCE-DDS bridge writes it (no encapsulation header).").unwrap();
+    writeln!(
+        out,
+        "    /// XCDR1 little-endian, as PX4's uXRCE-DDS bridge writes it (no encapsulation header)."
+    )
+    .unwrap();
     writeln!(
         out,
         "    pub fn encode_cdr(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError> {{\n        match self {{"
     )
     .unwrap();
     for spec in specs {
-        writeln!(out, "            Self::{}(m) => crate::wire::Message::encode_cdr(m, buf),", spec.type_name).unwrap();
+        writeln!(
+            out,
+            "            Self::{}(m) => crate::wire::Message::encode_cdr(m, buf),",
+            spec.type_name
+        )
+        .unwrap();
     }
     writeln!(out, "        }}\n    }}").unwrap();
 
@@ -337,7 +480,11 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
         )
         .unwrap();
     }
-    writeln!(out, "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}").unwrap();
+    writeln!(
+        out,
+        "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}"
+    )
+    .unwrap();
 
     writeln!(out, "    /// Decodes a packed ULog data record of the named type.").unwrap();
     writeln!(
@@ -353,16 +500,29 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
         )
         .unwrap();
     }
-    writeln!(out, "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}").unwrap();
+    writeln!(
+        out,
+        "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}"
+    )
+    .unwrap();
 
-    writeln!(out, "    /// The packed little-endian ULog data record (without the message header).").unwrap();
+    writeln!(
+        out,
+        "    /// The packed little-endian ULog data record (without the message header)."
+    )
+    .unwrap();
     writeln!(
         out,
         "    pub fn encode_ulog(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError> {{\n        match self {{"
     )
     .unwrap();
     for spec in specs {
-        writeln!(out, "            Self::{}(m) => crate::wire::Message::encode_ulog(m, buf),", spec.type_name).unwrap();
+        writeln!(
+            out,
+            "            Self::{}(m) => crate::wire::Message::encode_ulog(m, buf),",
+            spec.type_name
+        )
+        .unwrap();
     }
     writeln!(out, "        }}\n    }}").unwrap();
     writeln!(out, "}}").unwrap();

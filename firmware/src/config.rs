@@ -16,7 +16,11 @@ pub const MAX_STREAMS: usize = 6;
 
 /// Whole seconds as configured, to the microseconds the core counts in.
 pub(crate) fn secs_to_us(seconds: f32) -> u64 {
-    if seconds.is_finite() && seconds > 0.0 { (seconds as f64 * 1e6) as u64 } else { 0 }
+    if seconds.is_finite() && seconds > 0.0 {
+        (seconds as f64 * 1e6) as u64
+    } else {
+        0
+    }
 }
 
 /// The configuration of one drone's core.
@@ -248,7 +252,10 @@ pub struct CoordinationConfig {
 
 impl Default for CoordinationConfig {
     fn default() -> Self {
-        Self { status_period_s: 0.1, peer_timeout_s: 0.5 }
+        Self {
+            status_period_s: 0.1,
+            peer_timeout_s: 0.5,
+        }
     }
 }
 
@@ -296,33 +303,62 @@ impl fmt::Display for ConfigError {
 }
 
 fn positive(key: &'static str, value: f32) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 { Ok(()) } else { Err(ConfigError { key, problem: "must be a finite number > 0" }) }
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            key,
+            problem: "must be a finite number > 0",
+        })
+    }
 }
 
 fn finite(key: &'static str, values: &[f32]) -> Result<(), ConfigError> {
-    if values.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(ConfigError { key, problem: "must be finite" }) }
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            key,
+            problem: "must be finite",
+        })
+    }
 }
 
 impl CoreConfig {
     /// Checks every value the core relies on; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(3..=MAX_DRONES as u8).contains(&self.drones) {
-            return Err(ConfigError { key: "drones", problem: "must be 3..=8 (three cables fix the load's pose)" });
+            return Err(ConfigError {
+                key: "drones",
+                problem: "must be 3..=8 (three cables fix the load's pose)",
+            });
         }
         if self.drone_id == 0 || self.drone_id > self.drones {
-            return Err(ConfigError { key: "drone_id", problem: "must be 1..=drones" });
+            return Err(ConfigError {
+                key: "drone_id",
+                problem: "must be 1..=drones",
+            });
         }
         let o = &self.offboard;
         if !(o.setpoint_rate_hz.is_finite() && o.setpoint_rate_hz >= 20.0 && o.setpoint_rate_hz <= 1000.0) {
-            return Err(ConfigError { key: "offboard.setpoint_rate_hz", problem: "must be 20..=1000" });
+            return Err(ConfigError {
+                key: "offboard.setpoint_rate_hz",
+                problem: "must be 20..=1000",
+            });
         }
         positive("offboard.heartbeat_period_s", o.heartbeat_period_s)?;
         if !(o.offboard_warmup_s.is_finite() && o.offboard_warmup_s >= 1.0) {
-            return Err(ConfigError { key: "offboard.offboard_warmup_s", problem: "must be >= 1.0 (PX4 needs about 1 s)" });
+            return Err(ConfigError {
+                key: "offboard.offboard_warmup_s",
+                problem: "must be >= 1.0 (PX4 needs about 1 s)",
+            });
         }
         positive("offboard.ack_timeout_s", o.ack_timeout_s)?;
         if o.max_attempts == 0 {
-            return Err(ConfigError { key: "offboard.max_attempts", problem: "must be >= 1" });
+            return Err(ConfigError {
+                key: "offboard.max_attempts",
+                problem: "must be >= 1",
+            });
         }
         positive("offboard.reconcile_interval_s", o.reconcile_interval_s)?;
         positive("offboard.reboot_backstep_s", o.reboot_backstep_s)?;
@@ -334,7 +370,10 @@ impl CoreConfig {
         positive("formation.cable_length_m", f.cable_length_m)?;
         finite("formation.attach_radius_m", &[f.attach_radius_m])?;
         if !(f.attach_radius_m >= 0.0 && f.attach_radius_m < f.radius_m) {
-            return Err(ConfigError { key: "formation.attach_radius_m", problem: "must be 0 <= attach radius < radius_m" });
+            return Err(ConfigError {
+                key: "formation.attach_radius_m",
+                problem: "must be 0 <= attach radius < radius_m",
+            });
         }
         if f.cable_length_m <= f.radius_m - f.attach_radius_m {
             return Err(ConfigError {
@@ -347,7 +386,10 @@ impl CoreConfig {
         finite("formation.slot0_angle_rad", &[f.slot0_angle_rad])?;
         positive("formation.min_distance_m", f.min_distance_m)?;
         if !(f.max_distance_m.is_finite() && f.max_distance_m > f.min_distance_m) {
-            return Err(ConfigError { key: "formation.max_distance_m", problem: "must be finite and > min_distance_m" });
+            return Err(ConfigError {
+                key: "formation.max_distance_m",
+                problem: "must be finite and > min_distance_m",
+            });
         }
         finite("formation.min_height_m", &[f.min_height_m])?;
         let m = &self.mission;
@@ -363,7 +405,10 @@ impl CoreConfig {
         positive("mission.tension_rate_m_s", m.tension_rate_m_s)?;
         finite("mission.takeoff_lowering_m", &[m.takeoff_lowering_m])?;
         if m.takeoff_lowering_m < 0.0 {
-            return Err(ConfigError { key: "mission.takeoff_lowering_m", problem: "must be >= 0" });
+            return Err(ConfigError {
+                key: "mission.takeoff_lowering_m",
+                problem: "must be >= 0",
+            });
         }
         positive("mission.at_height_tolerance_m", m.at_height_tolerance_m)?;
         let t = &self.trajectory;
@@ -375,25 +420,37 @@ impl CoreConfig {
         finite("trajectory.line_direction_ned", &t.line_direction_ned)?;
         let [x, y, z] = t.line_direction_ned;
         if x * x + y * y + z * z < 1e-6 {
-            return Err(ConfigError { key: "trajectory.line_direction_ned", problem: "must not be zero" });
+            return Err(ConfigError {
+                key: "trajectory.line_direction_ned",
+                problem: "must not be zero",
+            });
         }
         for w in &t.waypoints_ned_m {
             finite("trajectory.waypoints_ned_m", w)?;
         }
         if t.kind == TrajectoryKind::Waypoints && t.waypoints_ned_m.is_empty() {
-            return Err(ConfigError { key: "trajectory.waypoints_ned_m", problem: "a waypoint trajectory needs a waypoint" });
+            return Err(ConfigError {
+                key: "trajectory.waypoints_ned_m",
+                problem: "a waypoint trajectory needs a waypoint",
+            });
         }
         let c = &self.coordination;
         positive("coordination.status_period_s", c.status_period_s)?;
         if !(c.peer_timeout_s.is_finite() && c.peer_timeout_s > c.status_period_s) {
-            return Err(ConfigError { key: "coordination.peer_timeout_s", problem: "must exceed status_period_s" });
+            return Err(ConfigError {
+                key: "coordination.peer_timeout_s",
+                problem: "must exceed status_period_s",
+            });
         }
         let s = &self.safety;
         positive("safety.autopilot_link_timeout_s", s.autopilot_link_timeout_s)?;
         positive("safety.peer_lost_land_after_s", s.peer_lost_land_after_s)?;
         positive("safety.estimator_timeout_s", s.estimator_timeout_s)?;
         if !(s.battery_low_fraction.is_finite() && (0.0..1.0).contains(&s.battery_low_fraction)) {
-            return Err(ConfigError { key: "safety.battery_low_fraction", problem: "must be in [0, 1)" });
+            return Err(ConfigError {
+                key: "safety.battery_low_fraction",
+                problem: "must be in [0, 1)",
+            });
         }
         finite("safety.battery_low_hold_s", &[s.battery_low_hold_s])?;
         Ok(())

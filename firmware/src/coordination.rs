@@ -62,7 +62,11 @@ impl Peers {
 
     fn peers(&self) -> impl Iterator<Item = &Entry> {
         let own = usize::from(self.own_id.wrapping_sub(1));
-        self.entries[..usize::from(self.drones)].iter().enumerate().filter(move |(i, _)| *i != own).map(|(_, e)| e)
+        self.entries[..usize::from(self.drones)]
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| *i != own)
+            .map(|(_, e)| e)
     }
 
     fn fresh(&self, e: &Entry, now_us: u64) -> bool {
@@ -109,7 +113,11 @@ impl Peers {
             if e.lost == fresh {
                 e.lost = !fresh;
                 let drone_id = i as u8 + 1;
-                event(if fresh { Event::PeerRestored { drone_id } } else { Event::PeerLost { drone_id } });
+                event(if fresh {
+                    Event::PeerRestored { drone_id }
+                } else {
+                    Event::PeerLost { drone_id }
+                });
             }
         }
     }
@@ -131,12 +139,14 @@ impl Peers {
 
     /// The barrier: every peer is fresh and reports `flag` (a `PeerStatus::READY_*` bit).
     pub fn all_ready(&self, now_us: u64, flag: u16) -> bool {
-        self.peers().all(|e| self.fresh(e, now_us) && e.status.ready_flags & flag == flag)
+        self.peers()
+            .all(|e| self.fresh(e, now_us) && e.status.ready_flags & flag == flag)
     }
 
     /// Every peer is fresh and in `phase` or reports `flag`.
     pub fn all_in_phase_or_ready(&self, now_us: u64, phase: u8, flag: u16) -> bool {
-        self.peers().all(|e| self.fresh(e, now_us) && (e.status.phase == phase || e.status.ready_flags & flag == flag))
+        self.peers()
+            .all(|e| self.fresh(e, now_us) && (e.status.phase == phase || e.status.ready_flags & flag == flag))
     }
 
     /// Every peer is fresh and its status satisfies `pred`.
@@ -161,12 +171,16 @@ impl Peers {
 
     /// Fresh peers' positions in the world frame, with their ids.
     pub fn positions(&self, now_us: u64) -> impl Iterator<Item = (u8, Vector3<f32>)> + '_ {
-        self.fresh_statuses(now_us).map(|s| (s.drone_id, Vector3::from(s.position)))
+        self.fresh_statuses(now_us)
+            .map(|s| (s.drone_id, Vector3::from(s.position)))
     }
 
     /// The newest status of `drone_id`, fresh or not.
     pub fn status(&self, drone_id: u8) -> Option<&PeerStatus> {
-        self.index(drone_id).map(|i| &self.entries[i]).filter(|e| e.seen).map(|e| &e.status)
+        self.index(drone_id)
+            .map(|i| &self.entries[i])
+            .filter(|e| e.seen)
+            .map(|e| &e.status)
     }
 }
 
@@ -180,7 +194,12 @@ mod tests {
     }
 
     fn status(drone_id: u8, sequence: u32, ready_flags: u16) -> PeerStatus {
-        PeerStatus { drone_id, sequence, ready_flags, ..PeerStatus::default() }
+        PeerStatus {
+            drone_id,
+            sequence,
+            ready_flags,
+            ..PeerStatus::default()
+        }
     }
 
     #[test]
@@ -246,13 +265,23 @@ mod tests {
     #[test]
     fn hold_propagates_on_the_edge_only() {
         let mut p = peers();
-        let hold = PeerStatus { phase: FlightPhase::PHASE_HOLD, ..status(2, 1, 0) };
+        let hold = PeerStatus {
+            phase: FlightPhase::PHASE_HOLD,
+            ..status(2, 1, 0)
+        };
         p.handle(0, &hold);
         assert!(p.take_hold_request());
         assert!(!p.take_hold_request());
         p.handle(1, &PeerStatus { sequence: 2, ..hold });
         assert!(!p.take_hold_request(), "still holding is not a new request");
-        p.handle(2, &PeerStatus { sequence: 3, phase: FlightPhase::PHASE_HOVER, ..hold });
+        p.handle(
+            2,
+            &PeerStatus {
+                sequence: 3,
+                phase: FlightPhase::PHASE_HOVER,
+                ..hold
+            },
+        );
         p.handle(3, &PeerStatus { sequence: 4, ..hold });
         assert!(p.take_hold_request());
     }
@@ -260,8 +289,20 @@ mod tests {
     #[test]
     fn phase_queries_see_fresh_peers_only() {
         let mut p = peers();
-        p.handle(0, &PeerStatus { phase: FlightPhase::PHASE_MISSION, ..status(2, 1, 0) });
-        p.handle(0, &PeerStatus { phase: FlightPhase::PHASE_HOVER, ..status(3, 1, P::READY_TENSIONED) });
+        p.handle(
+            0,
+            &PeerStatus {
+                phase: FlightPhase::PHASE_MISSION,
+                ..status(2, 1, 0)
+            },
+        );
+        p.handle(
+            0,
+            &PeerStatus {
+                phase: FlightPhase::PHASE_HOVER,
+                ..status(3, 1, P::READY_TENSIONED)
+            },
+        );
         assert!(p.any_in_phase(0, FlightPhase::PHASE_MISSION));
         assert!(!p.all_ready(0, P::READY_TENSIONED));
         assert!(p.all_in_phase_or_ready(0, FlightPhase::PHASE_MISSION, P::READY_TENSIONED));

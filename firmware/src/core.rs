@@ -8,16 +8,16 @@
 use embedded_hal::digital::OutputPin;
 use nalgebra::Vector3;
 
-use crate::config::{CoreConfig, ConfigError, secs_to_us};
+use crate::config::{ConfigError, CoreConfig, secs_to_us};
 use crate::coordination::Peers;
 use crate::formation::{DroneSetpoint, Formation, LoadReference, clamp_min_height, distance_violation};
 use crate::log::Event;
 use crate::offboard::Session;
 use crate::phase::{Guards, Phase, PhaseMachine, SetpointSource, Transition};
 use crate::proto::msg::{
-    BatteryStatus, FlightPhase, FormationReference, LoadPoseEstimate, OffboardControlMode, PeerStatus, TrajectorySetpoint,
-    VehicleAttitude, VehicleCommand, VehicleCommandAck, VehicleLandDetected, VehicleLocalPosition, VehicleOdometry,
-    VehicleStatus,
+    BatteryStatus, FlightPhase, FormationReference, LoadPoseEstimate, OffboardControlMode, PeerStatus,
+    TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck, VehicleLandDetected, VehicleLocalPosition,
+    VehicleOdometry, VehicleStatus,
 };
 use crate::safety::{Alarms, Safety};
 use crate::trajectory::Trajectory;
@@ -111,7 +111,9 @@ impl Outputs {
 
     pub(crate) fn command(&mut self, command: VehicleCommand) {
         if self.vehicle_commands.push(command).is_err() {
-            self.event(Event::CommandDropped { command: command.command });
+            self.event(Event::CommandDropped {
+                command: command.command,
+            });
         }
     }
 
@@ -268,7 +270,10 @@ impl Core {
         if self.machine.phase().carries_load()
             && let Some(p) = self.position_ned
         {
-            qs.position = self.formation.load_from_drone(p, self.load_ref.yaw_rad, self.slot).into();
+            qs.position = self
+                .formation
+                .load_from_drone(p, self.load_ref.yaw_rad, self.slot)
+                .into();
         }
         self.safety.load_estimate(now_us, qs)
     }
@@ -285,7 +290,13 @@ impl Core {
         self.take_inputs(now_us, inputs, &mut out);
         self.peers.poll(now_us, |e| out.event(e));
         let holding = self.machine.phase() == Phase::Hold;
-        self.alarms = self.safety.poll(now_us, self.session.link_up(now_us), self.peers.any_lost(now_us), holding, &mut out);
+        self.alarms = self.safety.poll(
+            now_us,
+            self.session.link_up(now_us),
+            self.peers.any_lost(now_us),
+            holding,
+            &mut out,
+        );
         let guards = self.guards(now_us);
         let transition = self.machine.step(now_us, &guards);
         if let Some(t) = transition {
@@ -294,7 +305,8 @@ impl Core {
         self.update_reference(dt_s, now_us, &mut out);
         let setpoint = self.setpoint(&mut out);
         let intent = self.machine.output().autopilot;
-        self.session.poll(now_us, intent, setpoint.as_ref(), self.landed, &mut out);
+        self.session
+            .poll(now_us, intent, setpoint.as_ref(), self.landed, &mut out);
         if out.trajectory_setpoint.is_some() {
             self.last_setpoint = setpoint;
             out.formation_reference = Some(FormationReference {
@@ -316,9 +328,6 @@ impl Core {
     }
 
     fn take_inputs(&mut self, now_us: u64, inputs: &Inputs, out: &mut Outputs) {
-        if let Some(s) = &inputs.vehicle_status {
-            self.session.handle_status(now_us, s, out);
-        }
         if let Some(a) = &inputs.attitude {
             self.session.handle_telemetry(now_us, a.timestamp, out);
             if a.q.iter().all(|v| v.is_finite()) {
@@ -351,6 +360,10 @@ impl Core {
                 }
             }
         }
+        // After the clocked telemetry, so a reboot is known before the mode it reboots into.
+        if let Some(s) = &inputs.vehicle_status {
+            self.session.handle_status(now_us, s, out);
+        }
         for a in &inputs.command_acks {
             self.session.handle_ack(now_us, a, out);
         }
@@ -366,7 +379,9 @@ impl Core {
             self.safety.handle_estimate(now_us, e);
         }
         for p in &inputs.peers {
-            if self.peers.handle(now_us, p) == crate::coordination::Receipt::NotAPeer && p.drone_id != self.config.drone_id {
+            if self.peers.handle(now_us, p) == crate::coordination::Receipt::NotAPeer
+                && p.drone_id != self.config.drone_id
+            {
                 out.event(Event::UnknownPeer { drone_id: p.drone_id });
             }
         }
@@ -444,7 +459,8 @@ impl Core {
             Some(FlightPhase::REASON_AUTOPILOT_REBOOT)
         } else if a.autopilot_link_lost && self.session.connected() {
             Some(FlightPhase::REASON_AUTOPILOT_LINK_LOST)
-        } else if a.peer_lost && phase != Landing {
+        } else if a.peer_lost && !matches!(phase, Lowering | Landing) {
+            // Lowering and landing are where a lost peer leads anyway: carry on.
             Some(FlightPhase::REASON_PEER_LOST)
         } else if self.requests.hold {
             Some(FlightPhase::REASON_OPERATOR)
@@ -463,10 +479,13 @@ impl Core {
         g.setup_done = setup && self.peers.all_ready(now_us, PeerStatus::READY_SETUP);
 
         if phase == Arming {
-            self.flag(PeerStatus::READY_ARMED_OFFBOARD, self.session.armed() && self.session.in_offboard());
+            self.flag(
+                PeerStatus::READY_ARMED_OFFBOARD,
+                self.session.armed() && self.session.in_offboard(),
+            );
         }
-        g.armed_offboard =
-            self.ready & PeerStatus::READY_ARMED_OFFBOARD != 0 && self.peers.all_ready(now_us, PeerStatus::READY_ARMED_OFFBOARD);
+        g.armed_offboard = self.ready & PeerStatus::READY_ARMED_OFFBOARD != 0
+            && self.peers.all_ready(now_us, PeerStatus::READY_ARMED_OFFBOARD);
 
         if phase == TakeoffPreTension
             && let (Some(p), Some(sp)) = (self.position_ned, self.last_setpoint)
@@ -476,13 +495,18 @@ impl Core {
                 self.flag(PeerStatus::READY_AT_HEIGHT, true);
             }
         }
-        g.at_height = self.ready & PeerStatus::READY_AT_HEIGHT != 0 && self.peers.all_ready(now_us, PeerStatus::READY_AT_HEIGHT);
-        g.tensioned = self.ready & PeerStatus::READY_TENSIONED != 0 && self.peers.all_ready(now_us, PeerStatus::READY_TENSIONED);
+        g.at_height =
+            self.ready & PeerStatus::READY_AT_HEIGHT != 0 && self.peers.all_ready(now_us, PeerStatus::READY_AT_HEIGHT);
+        g.tensioned =
+            self.ready & PeerStatus::READY_TENSIONED != 0 && self.peers.all_ready(now_us, PeerStatus::READY_TENSIONED);
 
         // The load moves only when every peer carries it and none is holding.
         let peers_carrying = self.peers.all(now_us, |s| {
             s.ready_flags & PeerStatus::READY_TENSIONED != 0
-                && matches!(s.phase, FlightPhase::PHASE_HOVER | FlightPhase::PHASE_MISSION | FlightPhase::PHASE_LOWERING)
+                && matches!(
+                    s.phase,
+                    FlightPhase::PHASE_HOVER | FlightPhase::PHASE_MISSION | FlightPhase::PHASE_LOWERING
+                )
         });
         let mission_wanted = self.requests.mission || self.peers.any_in_phase(now_us, FlightPhase::PHASE_MISSION);
         g.mission_go = mission_wanted && peers_carrying && self.ready & PeerStatus::READY_TENSIONED != 0;
@@ -496,10 +520,18 @@ impl Core {
         } else if a.peer_lost_land {
             Some(FlightPhase::REASON_PEER_LOST)
         } else if (self.requests.land || peer_landing) && (!phase.carries_load() || peers_carrying) {
-            Some(if self.requests.land { FlightPhase::REASON_OPERATOR } else { FlightPhase::REASON_PEER })
+            Some(if self.requests.land {
+                FlightPhase::REASON_OPERATOR
+            } else {
+                FlightPhase::REASON_PEER
+            })
         } else if phase == Hold && (self.requests.land || peer_landing) {
             // From Hold every drone holds still; lowering together is the way down.
-            Some(if self.requests.land { FlightPhase::REASON_OPERATOR } else { FlightPhase::REASON_PEER })
+            Some(if self.requests.land {
+                FlightPhase::REASON_OPERATOR
+            } else {
+                FlightPhase::REASON_PEER
+            })
         } else {
             None
         };
@@ -507,7 +539,8 @@ impl Core {
         let load_down_here = self.ready & PeerStatus::READY_LOAD_DOWN != 0;
         g.load_down = load_down_here
             && if a.peer_lost {
-                self.peers.all_fresh_satisfy(now_us, |s| s.ready_flags & PeerStatus::READY_LOAD_DOWN != 0)
+                self.peers
+                    .all_fresh_satisfy(now_us, |s| s.ready_flags & PeerStatus::READY_LOAD_DOWN != 0)
             } else {
                 self.peers.all_ready(now_us, PeerStatus::READY_LOAD_DOWN)
             };
@@ -523,9 +556,15 @@ impl Core {
             let wants = cause_cleared && (self.requests.resume || restored);
             self.flag(PeerStatus::READY_RESUME, wants);
             let resumes = self.machine.resumes().code();
-            let peers_ready = self.peers.all(now_us, |s| s.ready_flags & PeerStatus::READY_RESUME != 0 || s.phase == resumes);
+            let peers_ready = self.peers.all(now_us, |s| {
+                s.ready_flags & PeerStatus::READY_RESUME != 0 || s.phase == resumes
+            });
             if wants && peers_ready {
-                g.resume_go = Some(if self.requests.resume { FlightPhase::REASON_OPERATOR } else { FlightPhase::REASON_OFFBOARD_RESTORED });
+                g.resume_go = Some(if self.requests.resume {
+                    FlightPhase::REASON_OPERATOR
+                } else {
+                    FlightPhase::REASON_OFFBOARD_RESTORED
+                });
             }
         }
         g
@@ -533,7 +572,11 @@ impl Core {
 
     fn enter(&mut self, now_us: u64, t: Transition, out: &mut Outputs) {
         use Phase::*;
-        out.event(Event::PhaseChanged { from: t.from, to: t.to, reason: t.reason });
+        out.event(Event::PhaseChanged {
+            from: t.from,
+            to: t.to,
+            reason: t.reason,
+        });
         out.flight_phase = Some(FlightPhase {
             timestamp: now_us,
             drone_id: self.config.drone_id,
@@ -541,7 +584,10 @@ impl Core {
             previous_phase: t.from.code(),
             reason: t.reason,
         });
-        self.requests = Requests { kill: self.requests.kill, ..Requests::default() };
+        self.requests = Requests {
+            kill: self.requests.kill,
+            ..Requests::default()
+        };
         self.flag(PeerStatus::READY_RESUME, false);
         self.reference_stopped = false;
         self.slack_rate_m_s = 0.0;
@@ -575,7 +621,12 @@ impl Core {
             Hold => {
                 self.trajectory.advance(0.0, true);
                 self.hold_setpoint = match (self.last_setpoint, self.position_ned) {
-                    (Some(sp), _) => Some(TrajectorySetpoint { velocity: [0.0; 3], acceleration: [0.0; 3], yawspeed: 0.0, ..sp }),
+                    (Some(sp), _) => Some(TrajectorySetpoint {
+                        velocity: [0.0; 3],
+                        acceleration: [0.0; 3],
+                        yawspeed: 0.0,
+                        ..sp
+                    }),
                     (None, Some(p)) => Some(TrajectorySetpoint {
                         position: (p - self.origin_ned).into(),
                         yaw: self.yaw_rad,
@@ -763,5 +814,9 @@ pub fn status_led_on(phase: Phase, now_us: u64) -> bool {
 
 /// Drives a status LED (embedded-hal 1.0) from the phase; pin errors are ignored.
 pub fn drive_status_led<P: OutputPin>(led: &mut P, phase: Phase, now_us: u64) {
-    let _ = if status_led_on(phase, now_us) { led.set_high() } else { led.set_low() };
+    let _ = if status_led_on(phase, now_us) {
+        led.set_high()
+    } else {
+        led.set_low()
+    };
 }

@@ -78,7 +78,8 @@ impl Formation {
     /// The structure for `drones` drones; the config must have been validated.
     pub fn new(config: &FormationConfig, drones: u8) -> Self {
         let horizontal_m = config.radius_m - config.attach_radius_m;
-        let cable_height_m = libm::sqrtf((config.cable_length_m * config.cable_length_m - horizontal_m * horizontal_m).max(0.0));
+        let cable_height_m =
+            libm::sqrtf((config.cable_length_m * config.cable_length_m - horizontal_m * horizontal_m).max(0.0));
         Self {
             drones: drones.max(1),
             radius_m: config.radius_m,
@@ -259,8 +260,9 @@ mod tests {
     fn distance_bounds_flag_close_and_far_pairs() {
         let f = thesis(3);
         let load = LoadReference::at_rest(Vector3::zeros(), 0.0);
-        let mut p: heapless::Vec<(u8, Vector3<f32>), 3> =
-            (0..3).map(|s| (s + 1, f.drone_setpoint(&load, s).position_ned)).collect();
+        let mut p: heapless::Vec<(u8, Vector3<f32>), 3> = (0..3)
+            .map(|s| (s + 1, f.drone_setpoint(&load, s).position_ned))
+            .collect();
         // Side of the triangle: 1.25 sqrt(3) = 2.165 m.
         assert_eq!(distance_violation(&p, 0.7, 4.0), None);
         p[2].1 = p[0].1 + Vector3::new(0.3, 0.0, 0.0);

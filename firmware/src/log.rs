@@ -18,36 +18,68 @@ pub enum Level {
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Event {
     /// The phase changed; `reason` is a `FlightPhase::REASON_*` constant.
-    PhaseChanged { from: Phase, to: Phase, reason: u8 },
+    PhaseChanged {
+        from: Phase,
+        to: Phase,
+        reason: u8,
+    },
     /// The autopilot accepted a command (MAVLink command id).
-    CommandAccepted { command: u32 },
+    CommandAccepted {
+        command: u32,
+    },
     /// The autopilot answered a command with a result other than accepted (`VehicleCommandAck::VEHICLE_CMD_RESULT_*`).
-    CommandRejected { command: u32, result: u8 },
+    CommandRejected {
+        command: u32,
+        result: u8,
+    },
     /// No ack after every retry.
-    CommandTimedOut { command: u32, attempts: u8 },
+    CommandTimedOut {
+        command: u32,
+        attempts: u8,
+    },
     /// The command queue was full; the command was dropped.
-    CommandDropped { command: u32 },
+    CommandDropped {
+        command: u32,
+    },
     /// The autopilot's clock went back: it rebooted.
     AutopilotRebooted,
     AutopilotLinkLost,
     AutopilotLinkRestored,
     /// The autopilot left OFFBOARD without being asked (RC mode switch or PX4 failsafe).
-    ModeChangedExternally { nav_state: u8 },
+    ModeChangedExternally {
+        nav_state: u8,
+    },
     OffboardRestored,
-    PeerLost { drone_id: u8 },
-    PeerRestored { drone_id: u8 },
+    PeerLost {
+        drone_id: u8,
+    },
+    PeerRestored {
+        drone_id: u8,
+    },
     /// A PeerStatus from a drone not in the formation.
-    UnknownPeer { drone_id: u8 },
+    UnknownPeer {
+        drone_id: u8,
+    },
     /// Two drones closer or farther than the bounds; the load reference stopped.
-    DistanceBounds { a: u8, b: u8, distance_m: f32 },
+    DistanceBounds {
+        a: u8,
+        b: u8,
+        distance_m: f32,
+    },
     /// A setpoint was raised to the minimum height.
-    MinHeightClamped { z_m: f32 },
+    MinHeightClamped {
+        z_m: f32,
+    },
     /// The load estimate is invalid or stale: the quasi-static estimate is used.
     EstimatorFallback,
     EstimatorRestored,
-    BatteryLow { remaining: f32 },
+    BatteryLow {
+        remaining: f32,
+    },
     /// A ground command that makes no sense in this phase.
-    CommandIgnored { phase: Phase },
+    CommandIgnored {
+        phase: Phase,
+    },
 }
 
 impl Event {
@@ -118,7 +150,10 @@ mod tests {
         let events = [Event::AutopilotRebooted, Event::OffboardRestored];
         let mut sink = Collect(heapless::Vec::new());
         forward(&events, &mut sink);
-        assert_eq!(sink.0.as_slice(), &[(Level::Error, events[0]), (Level::Info, events[1])]);
+        assert_eq!(
+            sink.0.as_slice(),
+            &[(Level::Error, events[0]), (Level::Info, events[1])]
+        );
         forward(&events, &mut NullLogger);
     }
 }

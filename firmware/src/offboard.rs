@@ -143,7 +143,8 @@ impl Session {
 
     /// Heard from the autopilot within the link timeout.
     pub fn link_up(&self, now_us: u64) -> bool {
-        self.last_rx_us.is_some_and(|t| now_us.saturating_sub(t) <= self.link_timeout_us)
+        self.last_rx_us
+            .is_some_and(|t| now_us.saturating_sub(t) <= self.link_timeout_us)
     }
 
     /// Heard from the autopilot at all.
@@ -199,6 +200,9 @@ impl Session {
     fn rebooted(&mut self, out: &mut Outputs) {
         out.event(Event::AutopilotRebooted);
         self.edges.rebooted = true;
+        // The mode it reboots into is not the pilot's doing.
+        self.edges.mode_taken = false;
+        self.edges.offboard_restored = false;
         self.status_seen = false;
         self.armed = false;
         self.taken = false;
@@ -225,7 +229,9 @@ impl Session {
         if was_offboard && !offboard && wanted_offboard && !self.taken {
             self.taken = true;
             self.edges.mode_taken = true;
-            out.event(Event::ModeChangedExternally { nav_state: status.nav_state });
+            out.event(Event::ModeChangedExternally {
+                nav_state: status.nav_state,
+            });
         } else if offboard && self.taken {
             self.taken = false;
             self.edges.offboard_restored = true;
@@ -260,7 +266,10 @@ impl Session {
             }
             result => {
                 self.last_rejection = Some((ack.command, result));
-                out.event(Event::CommandRejected { command: ack.command, result });
+                out.event(Event::CommandRejected {
+                    command: ack.command,
+                    result,
+                });
                 self.in_flight = None;
             }
         }
@@ -289,7 +298,9 @@ impl Session {
     /// Queues a command; it is sent when the one in flight is done.
     pub fn submit(&mut self, command: VehicleCommand, out: &mut Outputs) {
         if self.queue.push_back(command).is_err() {
-            out.event(Event::CommandDropped { command: command.command });
+            out.event(Event::CommandDropped {
+                command: command.command,
+            });
         }
     }
 
@@ -300,7 +311,10 @@ impl Session {
         }
         self.last_mode_us = Some(now_us);
         self.requested_nav = Some(nav);
-        self.submit(self.command(id, [MODE_FLAG_CUSTOM, f32::from(main), f32::from(sub)]), out);
+        self.submit(
+            self.command(id, [MODE_FLAG_CUSTOM, f32::from(main), f32::from(sub)]),
+            out,
+        );
     }
 
     fn request_arming(&mut self, now_us: u64, arm: bool, out: &mut Outputs) {
@@ -364,21 +378,40 @@ impl Session {
             && now_us.saturating_sub(f.sent_us) >= self.ack_timeout_us
         {
             if f.attempts >= self.max_attempts {
-                out.event(Event::CommandTimedOut { command: f.command.command, attempts: f.attempts });
+                out.event(Event::CommandTimedOut {
+                    command: f.command.command,
+                    attempts: f.attempts,
+                });
                 self.in_flight = None;
             } else {
                 // MAVLink's retry rule: same command, confirmation + 1.
-                let command = VehicleCommand { confirmation: f.attempts, timestamp: now_us, ..f.command };
+                let command = VehicleCommand {
+                    confirmation: f.attempts,
+                    timestamp: now_us,
+                    ..f.command
+                };
                 out.command(command);
-                self.in_flight = Some(InFlight { command, sent_us: now_us, attempts: f.attempts + 1 });
+                self.in_flight = Some(InFlight {
+                    command,
+                    sent_us: now_us,
+                    attempts: f.attempts + 1,
+                });
             }
         }
         if self.in_flight.is_none()
             && let Some(c) = self.queue.pop_front()
         {
-            let command = VehicleCommand { timestamp: now_us, confirmation: 0, ..c };
+            let command = VehicleCommand {
+                timestamp: now_us,
+                confirmation: 0,
+                ..c
+            };
             out.command(command);
-            self.in_flight = Some(InFlight { command, sent_us: now_us, attempts: 1 });
+            self.in_flight = Some(InFlight {
+                command,
+                sent_us: now_us,
+                attempts: 1,
+            });
         }
     }
 
@@ -404,7 +437,13 @@ impl Session {
             self.streams_pending = false;
             for s in self.streams.clone() {
                 let interval_us = 1e6 / s.rate_hz;
-                self.submit(self.command(MAV_CMD_SET_MESSAGE_INTERVAL, [f32::from(s.message_id), interval_us, 0.0]), out);
+                self.submit(
+                    self.command(
+                        MAV_CMD_SET_MESSAGE_INTERVAL,
+                        [f32::from(s.message_id), interval_us, 0.0],
+                    ),
+                    out,
+                );
             }
         }
         match setpoint {
@@ -414,9 +453,15 @@ impl Session {
                     self.next_setpoint_us = now_us;
                 }
                 if now_us >= self.next_setpoint_us {
-                    out.offboard_control_mode =
-                        Some(OffboardControlMode { timestamp: now_us, position: true, ..OffboardControlMode::default() });
-                    out.trajectory_setpoint = Some(TrajectorySetpoint { timestamp: now_us, ..*sp });
+                    out.offboard_control_mode = Some(OffboardControlMode {
+                        timestamp: now_us,
+                        position: true,
+                        ..OffboardControlMode::default()
+                    });
+                    out.trajectory_setpoint = Some(TrajectorySetpoint {
+                        timestamp: now_us,
+                        ..*sp
+                    });
                     self.next_setpoint_us += self.setpoint_period_us;
                     // A late tick sends one setpoint, not a burst.
                     if self.next_setpoint_us <= now_us {
@@ -483,12 +528,22 @@ pub(crate) mod tests {
                 self.drop_acks -= 1;
                 return None;
             }
-            Some(Ack { timestamp: self.clock_us, command, result, target_system: self.sysid, ..Ack::default() })
+            Some(Ack {
+                timestamp: self.clock_us,
+                command,
+                result,
+                target_system: self.sysid,
+                ..Ack::default()
+            })
         }
 
         /// PX4: setpoints at more than 2 Hz over the last second.
         fn stream_ok(&self) -> bool {
-            let recent = self.setpoints.iter().filter(|t| self.clock_us.saturating_sub(**t) <= 1_000_000).count();
+            let recent = self
+                .setpoints
+                .iter()
+                .filter(|t| self.clock_us.saturating_sub(**t) <= 1_000_000)
+                .count();
             recent > 2 && self.setpoints.front().is_some_and(|t| self.clock_us - t >= 1_000_000)
         }
 
@@ -540,7 +595,11 @@ pub(crate) mod tests {
         pub(crate) fn status(&self) -> VehicleStatus {
             VehicleStatus {
                 timestamp: self.clock_us,
-                arming_state: if self.armed { VehicleStatus::ARMING_STATE_ARMED } else { VehicleStatus::ARMING_STATE_DISARMED },
+                arming_state: if self.armed {
+                    VehicleStatus::ARMING_STATE_ARMED
+                } else {
+                    VehicleStatus::ARMING_STATE_DISARMED
+                },
                 nav_state: self.nav_state,
                 system_id: self.sysid,
                 ..VehicleStatus::default()
@@ -584,15 +643,20 @@ pub(crate) mod tests {
             self.out.clear();
             if !self.px4.silent {
                 let status = self.px4.status();
-                self.session.handle_telemetry(self.now_us, self.px4.clock_us, &mut self.out);
+                self.session
+                    .handle_telemetry(self.now_us, self.px4.clock_us, &mut self.out);
                 self.session.handle_status(self.now_us, &status, &mut self.out);
                 for a in &acks {
                     self.session.handle_ack(self.now_us, a, &mut self.out);
                 }
             }
             let sp = TrajectorySetpoint::default();
-            let stream = !matches!(intent, AutopilotIntent::Idle | AutopilotIntent::Land | AutopilotIntent::Terminate);
-            self.session.poll(self.now_us, intent, stream.then_some(&sp), landed, &mut self.out);
+            let stream = !matches!(
+                intent,
+                AutopilotIntent::Idle | AutopilotIntent::Land | AutopilotIntent::Terminate
+            );
+            self.session
+                .poll(self.now_us, intent, stream.then_some(&sp), landed, &mut self.out);
             for e in &self.out.events {
                 let _ = self.log.push(*e);
             }
@@ -616,9 +680,21 @@ pub(crate) mod tests {
     fn requests_streams_and_sends_heartbeats_once_connected() {
         let mut r = Rig::new();
         r.run(2.0, AutopilotIntent::Idle);
-        let intervals: heapless::Vec<(f32, f32), 8> =
-            r.sent.iter().filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL).map(|c| (c.param1, c.param2)).collect();
-        assert_eq!(intervals.as_slice(), &[(31.0, 20_000.0), (32.0, 20_000.0), (245.0, 200_000.0), (147.0, 1_000_000.0)]);
+        let intervals: heapless::Vec<(f32, f32), 8> = r
+            .sent
+            .iter()
+            .filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL)
+            .map(|c| (c.param1, c.param2))
+            .collect();
+        assert_eq!(
+            intervals.as_slice(),
+            &[
+                (31.0, 20_000.0),
+                (32.0, 20_000.0),
+                (245.0, 200_000.0),
+                (147.0, 1_000_000.0)
+            ]
+        );
         assert!(r.session.link_up(r.now_us));
     }
 
@@ -629,7 +705,10 @@ pub(crate) mod tests {
         for _ in 0..300 {
             r.tick(AutopilotIntent::Keep, false);
             n += usize::from(r.out.trajectory_setpoint.is_some());
-            assert_eq!(r.out.trajectory_setpoint.is_some(), r.out.offboard_control_mode.is_some());
+            assert_eq!(
+                r.out.trajectory_setpoint.is_some(),
+                r.out.offboard_control_mode.is_some()
+            );
         }
         // 30 Hz for 3 s; 10 ms ticks round each period up to 40 ms: at least 75, at most 91.
         assert!((75..=91).contains(&n), "{n} setpoints in 3 s");
@@ -646,9 +725,15 @@ pub(crate) mod tests {
         assert_eq!(arms, 3, "two refusals, then accepted");
         assert_eq!(
             r.session.last_rejection(),
-            Some((u32::from(VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM), Ack::VEHICLE_CMD_RESULT_DENIED))
+            Some((
+                u32::from(VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM),
+                Ack::VEHICLE_CMD_RESULT_DENIED
+            ))
         );
-        let mode = r.sent.iter().find(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_DO_SET_MODE));
+        let mode = r
+            .sent
+            .iter()
+            .find(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_DO_SET_MODE));
         // DO_SET_MODE: param1 custom-mode flag, param2 main mode, param3 sub mode.
         assert_eq!(mode.map(|c| (c.param1, c.param2, c.param3)), Some((1.0, 6.0, 0.0)));
     }
@@ -668,8 +753,11 @@ pub(crate) mod tests {
         r.sent.clear();
         r.px4.drop_acks = 1;
         r.run(2.0, AutopilotIntent::ArmAndOffboard);
-        let arms: heapless::Vec<&VehicleCommand, 8> =
-            r.sent.iter().filter(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM)).collect();
+        let arms: heapless::Vec<&VehicleCommand, 8> = r
+            .sent
+            .iter()
+            .filter(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM))
+            .collect();
         assert_eq!(arms.len(), 2);
         assert_eq!((arms[0].confirmation, arms[1].confirmation), (0, 1));
         // Resent after the 0.5 s ack timeout.
@@ -683,7 +771,11 @@ pub(crate) mod tests {
         r.run(0.2, AutopilotIntent::Idle);
         r.px4.drop_acks = 100;
         r.run(4.0, AutopilotIntent::ArmAndOffboard);
-        assert!(r.log.iter().any(|e| matches!(e, Event::CommandTimedOut { attempts: 5, .. })));
+        assert!(
+            r.log
+                .iter()
+                .any(|e| matches!(e, Event::CommandTimedOut { attempts: 5, .. }))
+        );
     }
 
     #[test]
@@ -699,7 +791,13 @@ pub(crate) mod tests {
         assert!(r.log.contains(&Event::AutopilotRebooted));
         assert!(!r.session.armed());
         r.run(0.5, AutopilotIntent::Keep);
-        assert_eq!(r.sent.iter().filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL).count(), 4);
+        assert_eq!(
+            r.sent
+                .iter()
+                .filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL)
+                .count(),
+            4
+        );
     }
 
     #[test]
@@ -713,7 +811,11 @@ pub(crate) mod tests {
         assert!(r.session.take_edges().mode_taken);
         assert!(r.session.taken_over());
         r.run(3.0, AutopilotIntent::Offboard);
-        assert_eq!(r.count(VehicleCommand::VEHICLE_CMD_DO_SET_MODE), 0, "the pilot has control");
+        assert_eq!(
+            r.count(VehicleCommand::VEHICLE_CMD_DO_SET_MODE),
+            0,
+            "the pilot has control"
+        );
         r.px4.nav_state = VehicleStatus::NAVIGATION_STATE_OFFBOARD;
         r.tick(AutopilotIntent::Keep, false);
         assert!(r.session.take_edges().offboard_restored);
@@ -728,7 +830,11 @@ pub(crate) mod tests {
         r.run(1.0, AutopilotIntent::Land);
         assert_eq!(r.session.nav_state(), VehicleStatus::NAVIGATION_STATE_AUTO_LAND);
         assert!(!r.session.take_edges().mode_taken);
-        let land = r.sent.iter().rev().find(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_DO_SET_MODE));
+        let land = r
+            .sent
+            .iter()
+            .rev()
+            .find(|c| c.command == u32::from(VehicleCommand::VEHICLE_CMD_DO_SET_MODE));
         assert_eq!(land.map(|c| (c.param2, c.param3)), Some((4.0, 6.0)));
         for _ in 0..200 {
             r.tick(AutopilotIntent::Land, true);
@@ -770,10 +876,18 @@ pub(crate) mod tests {
         r.px4.drop_acks = 100;
         r.tick(AutopilotIntent::ArmAndOffboard, false);
         let arm = u32::from(VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM);
-        let foreign = Ack { command: arm, result: Ack::VEHICLE_CMD_RESULT_DENIED, target_system: 255, ..Ack::default() };
+        let foreign = Ack {
+            command: arm,
+            result: Ack::VEHICLE_CMD_RESULT_DENIED,
+            target_system: 255,
+            ..Ack::default()
+        };
         r.session.handle_ack(r.now_us, &foreign, &mut r.out);
         assert_eq!(r.session.last_rejection(), None);
-        let ours = Ack { target_system: 1, ..foreign };
+        let ours = Ack {
+            target_system: 1,
+            ..foreign
+        };
         r.session.handle_ack(r.now_us, &ours, &mut r.out);
         assert_eq!(r.session.last_rejection(), Some((arm, Ack::VEHICLE_CMD_RESULT_DENIED)));
     }

@@ -115,12 +115,18 @@ impl Phase {
 
     /// Entering this phase changes the cables' state, so every peer must be ready.
     pub fn changes_cable_state(self) -> bool {
-        matches!(self, Phase::TakeoffPreTension | Phase::Tensioning | Phase::Mission | Phase::Lowering | Phase::Landing)
+        matches!(
+            self,
+            Phase::TakeoffPreTension | Phase::Tensioning | Phase::Mission | Phase::Lowering | Phase::Landing
+        )
     }
 
     /// The load hangs from the cables in this phase (leaving it means lowering first).
     pub fn carries_load(self) -> bool {
-        matches!(self, Phase::Tensioning | Phase::Hover | Phase::Mission | Phase::Lowering)
+        matches!(
+            self,
+            Phase::Tensioning | Phase::Hover | Phase::Mission | Phase::Lowering
+        )
     }
 
     /// The Moore output: depends on the phase alone.
@@ -201,7 +207,13 @@ impl Default for PhaseMachine {
 
 impl PhaseMachine {
     pub fn new() -> Self {
-        Self { phase: Phase::Setup, previous: Phase::Setup, reason: FlightPhase::REASON_NONE, resumes: Phase::Setup, entered_us: 0 }
+        Self {
+            phase: Phase::Setup,
+            previous: Phase::Setup,
+            reason: FlightPhase::REASON_NONE,
+            resumes: Phase::Setup,
+            entered_us: 0,
+        }
     }
 
     pub fn phase(&self) -> Phase {
@@ -316,22 +328,56 @@ mod tests {
         let d = Guards::default();
         assert_eq!(go_through(&mut m, d), Phase::Setup);
         assert_eq!(go_through(&mut m, Guards { setup_done: true, ..d }), Phase::Arming);
-        assert_eq!(go_through(&mut m, Guards { armed_offboard: true, ..d }), Phase::TakeoffPreTension);
+        assert_eq!(
+            go_through(
+                &mut m,
+                Guards {
+                    armed_offboard: true,
+                    ..d
+                }
+            ),
+            Phase::TakeoffPreTension
+        );
         assert_eq!(go_through(&mut m, Guards { at_height: true, ..d }), Phase::Tensioning);
         assert_eq!(go_through(&mut m, Guards { tensioned: true, ..d }), Phase::Hover);
         assert_eq!(go_through(&mut m, Guards { mission_go: true, ..d }), Phase::Mission);
-        assert_eq!(go_through(&mut m, Guards { mission_over: true, ..d }), Phase::Hover);
+        assert_eq!(
+            go_through(
+                &mut m,
+                Guards {
+                    mission_over: true,
+                    ..d
+                }
+            ),
+            Phase::Hover
+        );
         let land = Some(FlightPhase::REASON_OPERATOR);
         assert_eq!(go_through(&mut m, Guards { land_go: land, ..d }), Phase::Lowering);
         assert_eq!(go_through(&mut m, Guards { load_down: true, ..d }), Phase::Landing);
-        assert_eq!(go_through(&mut m, Guards { landed_disarmed: true, ..d }), Phase::Setup);
+        assert_eq!(
+            go_through(
+                &mut m,
+                Guards {
+                    landed_disarmed: true,
+                    ..d
+                }
+            ),
+            Phase::Setup
+        );
     }
 
     #[test]
     fn rc_override_holds_and_resume_restores_the_phase() {
         let mut m = PhaseMachine::new();
         let d = Guards::default();
-        for g in [Guards { setup_done: true, ..d }, Guards { armed_offboard: true, ..d }, Guards { at_height: true, ..d }] {
+        for g in [
+            Guards { setup_done: true, ..d },
+            Guards {
+                armed_offboard: true,
+                ..d
+            },
+            Guards { at_height: true, ..d },
+        ] {
             m.step(0, &g);
         }
         assert_eq!(m.phase(), Phase::Tensioning);
@@ -339,8 +385,24 @@ mod tests {
         assert_eq!(t.map(|t| t.reason), Some(FlightPhase::REASON_RC_OVERRIDE));
         assert_eq!((m.phase(), m.resumes()), (Phase::Hold, Phase::Tensioning));
         // Guards of other phases do nothing in Hold.
-        assert_eq!(go_through(&mut m, Guards { tensioned: true, mission_go: true, ..d }), Phase::Hold);
-        m.step(9, &Guards { resume_go: Some(FlightPhase::REASON_OFFBOARD_RESTORED), ..d });
+        assert_eq!(
+            go_through(
+                &mut m,
+                Guards {
+                    tensioned: true,
+                    mission_go: true,
+                    ..d
+                }
+            ),
+            Phase::Hold
+        );
+        m.step(
+            9,
+            &Guards {
+                resume_go: Some(FlightPhase::REASON_OFFBOARD_RESTORED),
+                ..d
+            },
+        );
         assert_eq!(m.phase(), Phase::Tensioning);
         assert_eq!(m.reason(), FlightPhase::REASON_OFFBOARD_RESTORED);
     }
@@ -348,23 +410,51 @@ mod tests {
     #[test]
     fn landing_from_hold_lowers_the_load_first_when_it_is_carried() {
         let d = Guards::default();
-        let land = Guards { land_go: Some(FlightPhase::REASON_PEER_LOST), ..d };
+        let land = Guards {
+            land_go: Some(FlightPhase::REASON_PEER_LOST),
+            ..d
+        };
         let mut m = PhaseMachine::new();
         m.step(0, &Guards { setup_done: true, ..d });
-        m.step(0, &Guards { hold: Some(FlightPhase::REASON_OPERATOR), ..d });
+        m.step(
+            0,
+            &Guards {
+                hold: Some(FlightPhase::REASON_OPERATOR),
+                ..d
+            },
+        );
         assert_eq!(go_through(&mut m, land), Phase::Landing);
         let mut m = PhaseMachine::new();
-        for g in [Guards { setup_done: true, ..d }, Guards { armed_offboard: true, ..d }, Guards { at_height: true, ..d }] {
+        for g in [
+            Guards { setup_done: true, ..d },
+            Guards {
+                armed_offboard: true,
+                ..d
+            },
+            Guards { at_height: true, ..d },
+        ] {
             m.step(0, &g);
         }
-        m.step(0, &Guards { hold: Some(FlightPhase::REASON_PEER_LOST), ..d });
+        m.step(
+            0,
+            &Guards {
+                hold: Some(FlightPhase::REASON_PEER_LOST),
+                ..d
+            },
+        );
         assert_eq!(go_through(&mut m, land), Phase::Lowering);
     }
 
     #[test]
     fn kill_is_final() {
         let mut m = PhaseMachine::new();
-        m.step(0, &Guards { kill: Some(FlightPhase::REASON_OPERATOR), ..Guards::default() });
+        m.step(
+            0,
+            &Guards {
+                kill: Some(FlightPhase::REASON_OPERATOR),
+                ..Guards::default()
+            },
+        );
         assert_eq!(m.phase(), Phase::Kill);
         let all = Guards {
             setup_done: true,
@@ -381,24 +471,41 @@ mod tests {
     fn guards() -> impl Strategy<Value = Guards> {
         let reason = proptest::option::weighted(0.05, 0u8..13);
         (
-            (reason.clone(), any::<bool>(), reason.clone(), any::<bool>(), any::<bool>(), any::<bool>(), any::<bool>()),
-            (any::<bool>(), any::<bool>(), reason.clone(), any::<bool>(), any::<bool>(), reason),
+            (
+                reason.clone(),
+                any::<bool>(),
+                reason.clone(),
+                any::<bool>(),
+                any::<bool>(),
+                any::<bool>(),
+                any::<bool>(),
+            ),
+            (
+                any::<bool>(),
+                any::<bool>(),
+                reason.clone(),
+                any::<bool>(),
+                any::<bool>(),
+                reason,
+            ),
         )
-            .prop_map(|((kill, rc, hold, setup, armed, height, tens), (mgo, mover, land, down, landed, resume))| Guards {
-                kill,
-                rc_override: rc && kill.is_none() && hold.is_none() && land.is_none(),
-                hold,
-                setup_done: setup,
-                armed_offboard: armed,
-                at_height: height,
-                tensioned: tens,
-                mission_go: mgo,
-                mission_over: mover,
-                land_go: land,
-                load_down: down,
-                landed_disarmed: landed,
-                resume_go: resume,
-            })
+            .prop_map(
+                |((kill, rc, hold, setup, armed, height, tens), (mgo, mover, land, down, landed, resume))| Guards {
+                    kill,
+                    rc_override: rc && kill.is_none() && hold.is_none() && land.is_none(),
+                    hold,
+                    setup_done: setup,
+                    armed_offboard: armed,
+                    at_height: height,
+                    tensioned: tens,
+                    mission_go: mgo,
+                    mission_over: mover,
+                    land_go: land,
+                    load_down: down,
+                    landed_disarmed: landed,
+                    resume_go: resume,
+                },
+            )
     }
 
     proptest! {
@@ -437,7 +544,7 @@ mod tests {
             }
             // A copy with the same state gives the same output whatever the current inputs are.
             let b = a;
-            let mut c = a;
+            let c = a;
             c.next(&g);
             prop_assert_eq!(b.output(), c.output());
         }

@@ -68,7 +68,8 @@ impl Safety {
     pub fn handle_battery(&mut self, now_us: u64, battery: &BatteryStatus, out: &mut Outputs) {
         let known = battery.remaining.is_finite() && battery.remaining >= 0.0;
         let low = (known && battery.remaining < self.battery_low_fraction)
-            || battery.warning >= BatteryStatus::BATTERY_WARNING_CRITICAL && battery.warning <= BatteryStatus::BATTERY_WARNING_FAILED;
+            || battery.warning >= BatteryStatus::BATTERY_WARNING_CRITICAL
+                && battery.warning <= BatteryStatus::BATTERY_WARNING_FAILED;
         if !low {
             self.low_since_us = None;
             return;
@@ -77,7 +78,9 @@ impl Safety {
         // Latched: a battery that sagged below the threshold in flight does not recover.
         if !self.battery_low && now_us.saturating_sub(since) >= self.battery_low_hold_us {
             self.battery_low = true;
-            out.event(Event::BatteryLow { remaining: battery.remaining });
+            out.event(Event::BatteryLow {
+                remaining: battery.remaining,
+            });
         }
     }
 
@@ -85,7 +88,10 @@ impl Safety {
     pub fn load_estimate(&self, now_us: u64, quasi_static: LoadPoseEstimate) -> LoadPoseEstimate {
         match self.estimate {
             Some(e) if !self.fallback && now_us.saturating_sub(self.estimate_rx_us) <= self.estimator_timeout_us => e,
-            _ => LoadPoseEstimate { source: LoadPoseEstimate::SOURCE_QUASI_STATIC, ..quasi_static },
+            _ => LoadPoseEstimate {
+                source: LoadPoseEstimate::SOURCE_QUASI_STATIC,
+                ..quasi_static
+            },
         }
     }
 
@@ -94,7 +100,11 @@ impl Safety {
         let fresh = self.estimate.is_some() && now_us.saturating_sub(self.estimate_rx_us) <= self.estimator_timeout_us;
         if fresh == self.fallback {
             self.fallback = !fresh;
-            out.event(if fresh { Event::EstimatorRestored } else { Event::EstimatorFallback });
+            out.event(if fresh {
+                Event::EstimatorRestored
+            } else {
+                Event::EstimatorFallback
+            });
         }
         self.peer_lost_since_us = match (peer_lost && holding, self.peer_lost_since_us) {
             (true, None) => Some(now_us),
@@ -104,7 +114,9 @@ impl Safety {
         Alarms {
             autopilot_link_lost: !link_up,
             peer_lost,
-            peer_lost_land: self.peer_lost_since_us.is_some_and(|t| now_us.saturating_sub(t) >= self.peer_lost_land_after_us),
+            peer_lost_land: self
+                .peer_lost_since_us
+                .is_some_and(|t| now_us.saturating_sub(t) >= self.peer_lost_land_after_us),
             estimator_fallback: self.fallback,
             battery_low: self.battery_low,
         }
@@ -126,7 +138,11 @@ impl<P: InputPin> KillSwitch<P> {
     /// Whether the switch is thrown. A pin that cannot be read counts as not thrown: a flaky
     /// GPIO must not drop the drone out of the sky (the RC kill switch on PX4 remains).
     pub fn engaged(&mut self) -> bool {
-        let level = if self.active_low { self.pin.is_low() } else { self.pin.is_high() };
+        let level = if self.active_low {
+            self.pin.is_low()
+        } else {
+            self.pin.is_high()
+        };
         level.unwrap_or(false)
     }
 }
@@ -140,32 +156,58 @@ mod tests {
     }
 
     fn estimate(x: f32) -> LoadPoseEstimate {
-        LoadPoseEstimate { source: LoadPoseEstimate::SOURCE_FILTER, position: [x, 0.0, -1.0], q: [1.0, 0.0, 0.0, 0.0], ..Default::default() }
+        LoadPoseEstimate {
+            source: LoadPoseEstimate::SOURCE_FILTER,
+            position: [x, 0.0, -1.0],
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        }
     }
 
     #[test]
     fn stale_or_invalid_estimate_falls_back_to_quasi_static() {
         let mut s = safety();
         let mut out = Outputs::default();
-        let qs = LoadPoseEstimate { position: [9.0, 9.0, 9.0], ..Default::default() };
+        let qs = LoadPoseEstimate {
+            position: [9.0, 9.0, 9.0],
+            ..Default::default()
+        };
         assert!(s.poll(0, true, false, false, &mut out).estimator_fallback);
         s.handle_estimate(100, &estimate(1.0));
         assert!(!s.poll(100, true, false, false, &mut out).estimator_fallback);
         assert_eq!(s.load_estimate(100, qs).position[0], 1.0);
         // A NaN estimate is not taken; after 0.5 s the fresh one is stale.
-        s.handle_estimate(200_000, &LoadPoseEstimate { position: [f32::NAN; 3], ..estimate(2.0) });
+        s.handle_estimate(
+            200_000,
+            &LoadPoseEstimate {
+                position: [f32::NAN; 3],
+                ..estimate(2.0)
+            },
+        );
         assert!(s.poll(600_200, true, false, false, &mut out).estimator_fallback);
         let used = s.load_estimate(600_200, qs);
-        assert_eq!((used.source, used.position[0]), (LoadPoseEstimate::SOURCE_QUASI_STATIC, 9.0));
-        assert_eq!(out.events.as_slice(), &[Event::EstimatorRestored, Event::EstimatorFallback]);
+        assert_eq!(
+            (used.source, used.position[0]),
+            (LoadPoseEstimate::SOURCE_QUASI_STATIC, 9.0)
+        );
+        assert_eq!(
+            out.events.as_slice(),
+            &[Event::EstimatorRestored, Event::EstimatorFallback]
+        );
     }
 
     #[test]
     fn battery_must_stay_low_for_the_hold_time() {
         let mut s = safety();
         let mut out = Outputs::default();
-        let low = BatteryStatus { remaining: 0.1, ..Default::default() };
-        let ok = BatteryStatus { remaining: 0.6, ..Default::default() };
+        let low = BatteryStatus {
+            remaining: 0.1,
+            ..Default::default()
+        };
+        let ok = BatteryStatus {
+            remaining: 0.6,
+            ..Default::default()
+        };
         s.handle_battery(0, &low, &mut out);
         s.handle_battery(1_500_000, &ok, &mut out);
         s.handle_battery(2_000_000, &low, &mut out);
@@ -174,8 +216,22 @@ mod tests {
         assert!(s.poll(4_000_000, true, false, false, &mut out).battery_low);
         // Unknown (-1) is not low.
         let mut s = safety();
-        s.handle_battery(0, &BatteryStatus { remaining: -1.0, ..Default::default() }, &mut out);
-        s.handle_battery(5_000_000, &BatteryStatus { remaining: -1.0, ..Default::default() }, &mut out);
+        s.handle_battery(
+            0,
+            &BatteryStatus {
+                remaining: -1.0,
+                ..Default::default()
+            },
+            &mut out,
+        );
+        s.handle_battery(
+            5_000_000,
+            &BatteryStatus {
+                remaining: -1.0,
+                ..Default::default()
+            },
+            &mut out,
+        );
         assert!(!s.poll(5_000_000, true, false, false, &mut out).battery_low);
     }
 

@@ -25,7 +25,14 @@ struct Shape {
 
 impl Shape {
     fn still(p: Vector3<f32>) -> Self {
-        Self { p, dp: Vector3::zeros(), ddp: Vector3::zeros(), yaw: 0.0, dyaw: 0.0, ddyaw: 0.0 }
+        Self {
+            p,
+            dp: Vector3::zeros(),
+            ddp: Vector3::zeros(),
+            yaw: 0.0,
+            dyaw: 0.0,
+            ddyaw: 0.0,
+        }
     }
 }
 
@@ -45,17 +52,35 @@ impl Leg {
         let d = to - from;
         let length_m = d.norm();
         if length_m < 1e-6 {
-            return Self { from, unit: Vector3::zeros(), length_m: 0.0, peak_m_s: 0.0, accel_s: 0.0, duration_s: 0.0 };
+            return Self {
+                from,
+                unit: Vector3::zeros(),
+                length_m: 0.0,
+                peak_m_s: 0.0,
+                accel_s: 0.0,
+                duration_s: 0.0,
+            };
         }
         // Triangular profile when the leg is too short to reach cruise speed.
         let peak_m_s = speed_m_s.min(libm::sqrtf(length_m * accel_m_s2));
         let accel_s = peak_m_s / accel_m_s2;
         let cruise_s = (length_m - peak_m_s * accel_s) / peak_m_s;
-        Self { from, unit: d / length_m, length_m, peak_m_s, accel_s, duration_s: 2.0 * accel_s + cruise_s.max(0.0) }
+        Self {
+            from,
+            unit: d / length_m,
+            length_m,
+            peak_m_s,
+            accel_s,
+            duration_s: 2.0 * accel_s + cruise_s.max(0.0),
+        }
     }
 
     fn sample(&self, t: f32) -> Shape {
-        let a = if self.accel_s > 0.0 { self.peak_m_s / self.accel_s } else { 0.0 };
+        let a = if self.accel_s > 0.0 {
+            self.peak_m_s / self.accel_s
+        } else {
+            0.0
+        };
         let t = t.clamp(0.0, self.duration_s);
         let (s, v, acc) = if t < self.accel_s {
             (0.5 * a * t * t, a * t, a)
@@ -65,7 +90,14 @@ impl Leg {
             let r = self.duration_s - t;
             (self.length_m - 0.5 * a * r * r, a * r, -a)
         };
-        Shape { p: self.from + self.unit * s, dp: self.unit * v, ddp: self.unit * acc, yaw: 0.0, dyaw: 0.0, ddyaw: 0.0 }
+        Shape {
+            p: self.from + self.unit * s,
+            dp: self.unit * v,
+            ddp: self.unit * acc,
+            yaw: 0.0,
+            dyaw: 0.0,
+            ddyaw: 0.0,
+        }
     }
 }
 
@@ -95,7 +127,10 @@ impl Trajectory {
         let mut speed = config.speed_m_s.min(config.max_speed_m_s);
         let r = config.radius_m;
         // Centripetal (circle) or peak (figure eight, line) acceleration is v^2 / r.
-        if matches!(config.kind, TrajectoryKind::Circle | TrajectoryKind::FigureEight | TrajectoryKind::Line) {
+        if matches!(
+            config.kind,
+            TrajectoryKind::Circle | TrajectoryKind::FigureEight | TrajectoryKind::Line
+        ) {
             speed = speed.min(libm::sqrtf(a_max * r));
         }
         let d = Vector3::from(config.line_direction_ned);
@@ -168,12 +203,20 @@ impl Trajectory {
             self.path_s = (self.path_s + dt_s).min(self.duration_s);
             return;
         }
-        let (target, slope) = if self.path_s >= self.duration_s { (0.0, -self.ramp_per_s) } else { (1.0, self.ramp_per_s) };
+        let (target, slope) = if self.path_s >= self.duration_s {
+            (0.0, -self.ramp_per_s)
+        } else {
+            (1.0, self.ramp_per_s)
+        };
         let old = self.rate;
         // The ramp may reach its end inside this tick: integrate both pieces exactly.
         let ramp_s = ((target - old) / slope).clamp(0.0, dt_s);
         self.rate = if ramp_s < dt_s { target } else { old + slope * dt_s };
-        self.rate_dot = if ramp_s < dt_s || self.rate == target { 0.0 } else { slope };
+        self.rate_dot = if ramp_s < dt_s || self.rate == target {
+            0.0
+        } else {
+            slope
+        };
         self.path_s += 0.5 * (old + self.rate) * ramp_s + target * (dt_s - ramp_s);
     }
 
@@ -216,7 +259,14 @@ impl Trajectory {
                 let w = self.speed_m_s / r;
                 let (sn, cs) = libm::sincosf(w * s);
                 let u = self.direction;
-                Shape { p: u * (r * (1.0 - cs)), dp: u * (r * w * sn), ddp: u * (r * w * w * cs), yaw: 0.0, dyaw: 0.0, ddyaw: 0.0 }
+                Shape {
+                    p: u * (r * (1.0 - cs)),
+                    dp: u * (r * w * sn),
+                    ddp: u * (r * w * w * cs),
+                    yaw: 0.0,
+                    dyaw: 0.0,
+                    ddyaw: 0.0,
+                }
             }
             TrajectoryKind::Waypoints => {
                 let mut t = s;
@@ -226,7 +276,12 @@ impl Trajectory {
                     }
                     t -= leg.duration_s;
                 }
-                Shape::still(self.legs.last().map(|l| l.from + l.unit * l.length_m).unwrap_or_else(Vector3::zeros))
+                Shape::still(
+                    self.legs
+                        .last()
+                        .map(|l| l.from + l.unit * l.length_m)
+                        .unwrap_or_else(Vector3::zeros),
+                )
             }
         }
     }
@@ -251,7 +306,10 @@ mod tests {
     use super::*;
 
     fn config(kind: TrajectoryKind) -> TrajectoryConfig {
-        TrajectoryConfig { kind, ..TrajectoryConfig::default() }
+        TrajectoryConfig {
+            kind,
+            ..TrajectoryConfig::default()
+        }
     }
 
     /// Runs `seconds` at `dt_s`, returning the path length flown and the final reference.
@@ -331,7 +389,11 @@ mod tests {
 
     #[test]
     fn feed_forward_matches_finite_differences() {
-        for kind in [TrajectoryKind::Circle, TrajectoryKind::FigureEight, TrajectoryKind::Line] {
+        for kind in [
+            TrajectoryKind::Circle,
+            TrajectoryKind::FigureEight,
+            TrajectoryKind::Line,
+        ] {
             let mut t = Trajectory::new(&config(kind));
             t.start(Vector3::zeros(), 0.0);
             fly(&mut t, 2.0, 0.01);

@@ -1,1 +1,3 @@
 //! hil: closes the loop between the firmware core, the emulated autopilots and logs.
+
+pub mod logs;

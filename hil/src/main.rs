@@ -5,7 +5,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "slung-hil", version, about = "Closes the loop: demo, fly, replay, bridge, diagnose")]
+#[command(
+    name = "slung-hil",
+    version,
+    about = "Closes the loop: demo, fly, replay, bridge, diagnose"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

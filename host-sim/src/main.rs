@@ -5,7 +5,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "slung-sim", version, about = "Emulated PX4 Pixhawks and the physics of drones, cables and load")]
+#[command(
+    name = "slung-sim",
+    version,
+    about = "Emulated PX4 Pixhawks and the physics of drones, cables and load"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -48,12 +52,12 @@ fn main() -> ExitCode {
 fn bench(json: bool) -> ExitCode {
     use slung_host_sim::world::bench;
     let mut cases = Vec::new();
-    for (name, model, links, drones, sim_s) in bench::default_cases() {
-        match bench::run_case(name, model, links, drones, sim_s) {
+    for spec in bench::default_cases() {
+        match bench::run_case(&spec) {
             Ok(c) => {
                 if !json {
                     println!(
-                        "{:<28} dt {:.4} s  sim {:>6.1} s  wall {:>7.3} s  {:>8.0}x real time",
+                        "{:<34} dt {:.4} s  sim {:>6.1} s  wall {:>7.3} s  {:>8.0}x real time",
                         c.name, c.dt_s, c.sim_s, c.wall_s, c.realtime_factor
                     );
                 }

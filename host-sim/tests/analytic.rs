@@ -112,7 +112,11 @@ fn catenary(d: f64, dh: f64, l: f64) -> (f64, f64, f64) {
     let (mut lo, mut hi) = (1e-3, 1e3);
     for _ in 0..200 {
         let a = 0.5 * (lo + hi);
-        if 2.0 * a * (d / (2.0 * a)).sinh() > target { lo = a } else { hi = a }
+        if 2.0 * a * (d / (2.0 * a)).sinh() > target {
+            lo = a
+        } else {
+            hi = a
+        }
     }
     let a = 0.5 * (lo + hi);
     let x0 = d / 2.0 - a * (-dh / l).atanh();
@@ -155,7 +159,10 @@ fn hanging_chain_matches_the_catenary() {
         max_sag = max_sag.max(chord - y(x));
         max_err = max_err.max((height - y(x)).abs());
     }
-    assert!(max_err < 0.02 * max_sag, "shape error {max_err} m on a sag of {max_sag} m");
+    assert!(
+        max_err < 0.02 * max_sag,
+        "shape error {max_err} m on a sag of {max_sag} m"
+    );
 
     // Anchor forces: the end segment's pull plus the half segment lumped on each anchor.
     let t = world.cable_tension(0);
@@ -165,9 +172,16 @@ fn hanging_chain_matches_the_catenary() {
     let t_top = w * a * (x0 / a).cosh();
     let t_bottom = w * a * ((d - x0) / a).cosh();
     assert!((top - t_top).abs() < 0.02 * t_top, "top {top} N vs {t_top} N");
-    assert!((bottom - t_bottom).abs() < 0.02 * t_bottom, "bottom {bottom} N vs {t_bottom} N");
+    assert!(
+        (bottom - t_bottom).abs() < 0.02 * t_bottom,
+        "bottom {bottom} N vs {t_bottom} N"
+    );
     let diff = top - bottom;
-    assert!((diff - w * dh).abs() < 0.02 * t_top, "end difference {diff} N vs w dh {} N", w * dh);
+    assert!(
+        (diff - w * dh).abs() < 0.02 * t_top,
+        "end difference {diff} N vs w dh {} N",
+        w * dh
+    );
 }
 
 /// Three pinned drones and a swinging, spinning load on taut cables, no air, no damping.
@@ -186,19 +200,38 @@ fn undamped_world() -> World {
 fn undamped_energy_drifts_less_than_a_tenth_of_a_percent_in_a_minute() {
     let mut world = undamped_world();
     let rest = world.energy_j();
+    // Spin the load and give it the velocity that keeps every cable length constant
+    // (n_i . (v + w x r_i) = 0), small enough that no cable goes slack: re-tensioning an
+    // inextensible cable is an inelastic impact and rightly loses energy.
+    let omega_ned = V3::new(0.8, -0.5, 1.0);
+    let mut rows = Matrix3::zeros();
+    let mut rhs = V3::zeros();
+    for c in 0..3 {
+        let (top, bottom) = (world.cable_node(c, 0), world.cable_node(c, 1));
+        let n = (bottom - top).normalize();
+        let r = bottom - world.load().pos_ned_m;
+        rows.set_row(c, &n.transpose());
+        rhs[c] = -n.dot(&omega_ned.cross(&r));
+    }
+    let v = rows.lu().solve(&rhs).expect("three non-coplanar cables");
     let load = world.load_mut();
-    load.vel_ned_m_s = V3::new(0.4, -0.2, 0.0);
-    load.omega_frd_rad_s = V3::new(0.3, -0.2, 0.5);
+    load.vel_ned_m_s = v;
+    load.omega_frd_rad_s = load.att.inverse() * omega_ned;
     // The first step projects away the part of the kick the cables do not allow.
     world.step();
     let e0 = world.energy_j();
     let swing = e0 - rest;
-    assert!(swing > 0.1, "{swing}");
+    assert!(swing > 0.01, "{swing}");
     let mut worst: f64 = 0.0;
+    let mut min_tension = f64::INFINITY;
     while world.time_s() < 60.0 {
         world.step();
         worst = worst.max((world.energy_j() - e0).abs());
+        for c in 0..3 {
+            min_tension = min_tension.min(world.cable_tension(c).load_end_n);
+        }
     }
+    assert!(min_tension > 0.5, "a cable went slack ({min_tension} N)");
     // Relative to the swing energy (stricter than relative to the total, which includes m g h).
     assert!(worst < 1e-3 * swing, "energy drift {worst} J of {swing} J");
 }
@@ -232,13 +265,13 @@ fn settled_tensions(model: CableModel, density: f64) -> [f64; 3] {
 fn chain_tensions_approach_the_taut_model_as_link_mass_vanishes() {
     let taut = settled_tensions(CableModel::Taut, 0.0);
     let mut errors = Vec::new();
-    for density in [3e-2, 3e-3, 3e-4] {
+    for density in [3e-2, 1e-2, 3e-3] {
         let chain = settled_tensions(CableModel::Chain, density);
         let err = (0..3).map(|c| (chain[c] - taut[c]).abs() / taut[c]).fold(0.0, f64::max);
         errors.push(err);
     }
     assert!(errors[0] > errors[1] && errors[1] > errors[2], "{errors:?}");
-    assert!(errors[2] < 0.005, "{errors:?}");
+    assert!(errors[2] < 0.001, "{errors:?}");
 }
 
 #[test]
@@ -296,6 +329,10 @@ fn load_rests_on_the_ground_with_slack_cables_before_takeoff() {
     for i in 0..3 {
         assert!(world.landed(i));
         // Only the weight of the chain's own suspended part.
-        assert!(world.cable_tension(i).load_end_n < 0.1, "{}", world.cable_tension(i).load_end_n);
+        assert!(
+            world.cable_tension(i).load_end_n < 0.1,
+            "{}",
+            world.cable_tension(i).load_end_n
+        );
     }
 }

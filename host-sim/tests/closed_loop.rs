@@ -24,7 +24,6 @@ struct Script {
     z_fly: f64,
     climb_m_s: f64,
     t_arm: f64,
-    t_pre: f64,
     t_lift: f64,
     t_circle: f64,
     t_circle_end: f64,
@@ -43,13 +42,13 @@ impl Script {
         let z_fly = -1.2;
         let climb_m_s = 0.4;
         let t_arm = 1.0;
-        let t_pre = t_arm + 1.5;
-        let t_lift = t_pre + 1.0;
+        // Take off and climb to the slack formation, then start tensioning.
+        let t_lift = t_arm + 2.5;
         let t_circle = t_lift + (z_slack - z_fly) / climb_m_s + 1.5;
         let cruise = (std::f64::consts::TAU - omega * ramp_s) / omega;
         let t_circle_end = t_circle + 2.0 * ramp_s + cruise;
         let t_lower = t_circle_end + 1.5;
-        let t_end = t_lower + (z_slack - z_fly) / climb_m_s + 1.5;
+        let t_end = t_lower + (z_slack - z_fly) / climb_m_s + 3.0;
         Self {
             radius_m,
             omega,
@@ -59,7 +58,6 @@ impl Script {
             z_fly,
             climb_m_s,
             t_arm,
-            t_pre,
             t_lift,
             t_circle,
             t_circle_end,
@@ -175,7 +173,31 @@ fn fly(model: CableModel) -> (f64, f64, World) {
         worst = worst.max(err);
         max_lift = max_lift.max(-world.load().pos_ned_m.z);
     }
+    land(&mut world);
     (worst, max_lift, world)
+}
+
+/// Each drone descends at 0.5 m/s onto the ground beside the load, then disarms.
+fn land(world: &mut World) {
+    let start: Vec<_> = (0..3)
+        .map(|i| (world.drone(i).pos_ned_m, world.drone_yaw_rad(i)))
+        .collect();
+    let t0 = world.time_s();
+    while world.time_s() < t0 + 4.0 {
+        let t = world.time_s() - t0 + 0.01;
+        for (i, (p, yaw)) in start.iter().enumerate() {
+            // Aim a little below the ground so the drone settles on its feet.
+            let z = (p.z + 0.5 * t).min(0.05);
+            let vz = if z < 0.05 { 0.5 } else { 0.0 };
+            let mut sp = TrajectorySetpoint::position_yaw([p.x, p.y, z], *yaw);
+            sp.velocity = [0.0, 0.0, vz];
+            world.set_setpoint(i, sp);
+            if world.landed(i) && z >= 0.05 {
+                world.set_armed(i, false);
+            }
+        }
+        world.run_until(world.time_s() + 0.01);
+    }
 }
 
 #[test]
@@ -184,10 +206,25 @@ fn three_drones_carry_the_load_round_the_thesis_circle_and_set_it_down() {
     // Lifted to about 1.2 m, carried, and back on the ground with slack cables at the start point.
     assert!(max_lift > 1.1, "load only reached {max_lift} m");
     let load = world.load();
-    assert!(load.pos_ned_m.z > -0.12 && load.vel_ned_m_s.norm() < 0.05, "{:?}", load.pos_ned_m);
+    assert!(
+        load.pos_ned_m.z > -0.12 && load.vel_ned_m_s.norm() < 0.05,
+        "{:?}",
+        load.pos_ned_m
+    );
     assert!(load.pos_ned_m.xy().norm() < 0.3, "{:?}", load.pos_ned_m);
     for i in 0..3 {
-        assert!(world.cable_tension(i).load_end_n < 1.0);
+        assert!(
+            world.landed(i) && !world.armed(i),
+            "drone {i} did not land: {:?}",
+            world.drone(i).pos_ned_m
+        );
+        assert!(world.motor_speeds_rad_s(i).iter().all(|w| *w < 1.0));
+        let t = world.cable_tension(i).load_end_n;
+        assert!(
+            t < 1.0,
+            "cable {i} still carries {t} N; drone at {:?}",
+            world.drone(i).pos_ned_m
+        );
     }
     assert!(worst < 0.3, "load strayed {worst} m from its quasi-static position");
 }

@@ -18,6 +18,8 @@ pub mod wire;
 pub mod xrce_serial;
 
 /// The generated message types, one per `msg/*.msg` file.
+// Generated code spells every default out, whether or not a derive could.
+#[allow(clippy::derivable_impls)]
 pub mod msg {
     include!(concat!(env!("OUT_DIR"), "/messages.rs"));
 }

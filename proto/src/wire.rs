@@ -53,7 +53,12 @@ pub enum WireErrorKind {
 
 impl WireError {
     const fn at(kind: WireErrorKind, offset: usize) -> Self {
-        Self { kind, type_name: "", field: "", offset }
+        Self {
+            kind,
+            type_name: "",
+            field: "",
+            offset,
+        }
     }
 
     pub(crate) const fn unknown_type() -> Self {
@@ -104,7 +109,10 @@ impl<'a> Encoder<'a> {
             Layout::Packed => self.pos,
         };
         let end = start + N;
-        let out = self.buf.get_mut(self.pos..end).ok_or(WireError::at(WireErrorKind::BufferFull, self.pos))?;
+        let out = self
+            .buf
+            .get_mut(self.pos..end)
+            .ok_or(WireError::at(WireErrorKind::BufferFull, self.pos))?;
         // Padding bytes are zero, as ucdr leaves them in a zeroed buffer.
         let (pad, value) = out.split_at_mut(start - self.pos);
         pad.fill(0);
@@ -141,7 +149,10 @@ impl<'a> Decoder<'a> {
             Layout::Cdr => self.pos.next_multiple_of(N),
             Layout::Packed => self.pos,
         };
-        let bytes = self.buf.get(start..start + N).ok_or(WireError::at(WireErrorKind::Truncated, self.pos))?;
+        let bytes = self
+            .buf
+            .get(start..start + N)
+            .ok_or(WireError::at(WireErrorKind::Truncated, self.pos))?;
         self.pos = start + N;
         let mut out = [0u8; N];
         out.copy_from_slice(bytes);
@@ -231,26 +242,36 @@ pub trait Message: Sized + Copy + Default {
     /// Writes the payload behind a CDR little-endian encapsulation header, as DDS, ROS 2 and
     /// Zenoh-carried ROS messages expect; returns the total length.
     fn encode_cdr_encapsulated(&self, buf: &mut [u8]) -> Result<usize, WireError> {
-        let (header, body) = buf
-            .split_at_mut_checked(CDR_LE_HEADER.len())
-            .ok_or(WireError { type_name: Self::TYPE_NAME, ..WireError::at(WireErrorKind::BufferFull, 0) })?;
+        let (header, body) = buf.split_at_mut_checked(CDR_LE_HEADER.len()).ok_or(WireError {
+            type_name: Self::TYPE_NAME,
+            ..WireError::at(WireErrorKind::BufferFull, 0)
+        })?;
         header.copy_from_slice(&CDR_LE_HEADER);
         encode_with(self, body, Layout::Cdr)
             .map(|n| n + CDR_LE_HEADER.len())
-            .map_err(|e| WireError { offset: e.offset + CDR_LE_HEADER.len(), ..e })
+            .map_err(|e| WireError {
+                offset: e.offset + CDR_LE_HEADER.len(),
+                ..e
+            })
     }
 
     /// Reads a payload behind a CDR little-endian encapsulation header.
     ///
     /// Up to three bytes of trailing alignment padding are accepted, as DDS writers add them.
     fn decode_cdr_encapsulated(buf: &[u8]) -> Result<Self, WireError> {
-        let bad = WireError { type_name: Self::TYPE_NAME, ..WireError::at(WireErrorKind::BadEncapsulation, 0) };
+        let bad = WireError {
+            type_name: Self::TYPE_NAME,
+            ..WireError::at(WireErrorKind::BadEncapsulation, 0)
+        };
         let (header, body) = buf.split_at_checked(CDR_LE_HEADER.len()).ok_or(bad)?;
         if header[..2] != CDR_LE_HEADER[..2] {
             return Err(bad);
         }
         let mut d = Decoder::new(body, Layout::Cdr);
-        let message = Self::decode_fields(&mut d).map_err(|e| WireError { offset: e.offset + 4, ..e })?;
+        let message = Self::decode_fields(&mut d).map_err(|e| WireError {
+            offset: e.offset + 4,
+            ..e
+        })?;
         if body.len() > d.position().next_multiple_of(4) {
             return Err(WireError {
                 type_name: Self::TYPE_NAME,
@@ -281,7 +302,10 @@ fn decode_with<M: Message>(buf: &[u8], layout: Layout) -> Result<M, WireError> {
     let mut d = Decoder::new(buf, layout);
     let message = M::decode_fields(&mut d)?;
     if d.position() != buf.len() {
-        return Err(WireError { type_name: M::TYPE_NAME, ..WireError::at(WireErrorKind::TrailingBytes, d.position()) });
+        return Err(WireError {
+            type_name: M::TYPE_NAME,
+            ..WireError::at(WireErrorKind::TrailingBytes, d.position())
+        });
     }
     Ok(message)
 }
@@ -322,9 +346,15 @@ mod tests {
         let mut buf = [0u8; 18];
         let err = VehicleOdometry::default().encode_cdr(&mut buf).unwrap_err();
         assert_eq!(err.kind, WireErrorKind::BufferFull);
-        assert_eq!((err.type_name, err.field, err.offset), ("VehicleOdometry", "position", 17));
+        assert_eq!(
+            (err.type_name, err.field, err.offset),
+            ("VehicleOdometry", "position", 17)
+        );
         use std::string::ToString;
-        assert_eq!(err.to_string(), "VehicleOdometry.position at byte 17: output buffer full");
+        assert_eq!(
+            err.to_string(),
+            "VehicleOdometry.position at byte 17: output buffer full"
+        );
     }
 
     #[test]
@@ -341,7 +371,10 @@ mod tests {
 
     #[test]
     fn unknown_type_name_is_an_error() {
-        assert_eq!(AnyMessage::decode_cdr("NoSuchMessage", &[]).unwrap_err().kind, WireErrorKind::UnknownType);
+        assert_eq!(
+            AnyMessage::decode_cdr("NoSuchMessage", &[]).unwrap_err().kind,
+            WireErrorKind::UnknownType
+        );
     }
 
     fn any_record() -> impl Strategy<Value = (&'static str, std::vec::Vec<u8>)> {

@@ -41,10 +41,16 @@ impl fmt::Display for FramingError {
             Self::BufferFull { needed } => write!(f, "output buffer too small: the escaped frame needs {needed} bytes"),
             Self::PayloadTooLong { len } => write!(f, "payload of {len} bytes exceeds the 65535-byte frame limit"),
             Self::FrameTooLong { len, capacity } => {
-                write!(f, "frame announces {len} payload bytes, more than the decoder's {capacity}; dropped")
+                write!(
+                    f,
+                    "frame announces {len} payload bytes, more than the decoder's {capacity}; dropped"
+                )
             }
             Self::BadCrc { received, computed } => {
-                write!(f, "frame CRC {received:#06x} does not match payload CRC {computed:#06x}; dropped")
+                write!(
+                    f,
+                    "frame CRC {received:#06x} does not match payload CRC {computed:#06x}; dropped"
+                )
             }
         }
     }
@@ -59,9 +65,15 @@ pub fn encode_frame(source: u8, destination: u8, payload: &[u8], out: &mut [u8])
     let crc = crc16(payload);
     let [len_lo, len_hi] = len.to_le_bytes();
     let [crc_lo, crc_hi] = crc.to_le_bytes();
-    let body = [source, destination, len_lo, len_hi].into_iter().chain(payload.iter().copied()).chain([crc_lo, crc_hi]);
+    let body = [source, destination, len_lo, len_hi]
+        .into_iter()
+        .chain(payload.iter().copied())
+        .chain([crc_lo, crc_hi]);
 
-    let needed = 1 + body.clone().map(|b| if b == FLAG || b == ESCAPE { 2 } else { 1 }).sum::<usize>();
+    let needed = 1 + body
+        .clone()
+        .map(|b| if b == FLAG || b == ESCAPE { 2 } else { 1 })
+        .sum::<usize>();
     if out.len() < needed {
         return Err(FramingError::BufferFull { needed });
     }
@@ -150,12 +162,18 @@ impl<const N: usize> FrameDecoder<N> {
             self.restart();
             return Ok(None);
         }
-        let State::InFrame { read } = self.state else { return Ok(None) };
+        let State::InFrame { read } = self.state else {
+            return Ok(None);
+        };
         if byte == ESCAPE && !self.escaped {
             self.escaped = true;
             return Ok(None);
         }
-        let byte = if core::mem::take(&mut self.escaped) { byte ^ ESCAPE_XOR } else { byte };
+        let byte = if core::mem::take(&mut self.escaped) {
+            byte ^ ESCAPE_XOR
+        } else {
+            byte
+        };
         self.state = State::InFrame { read: read + 1 };
 
         if read < HEADER_LEN {
@@ -163,7 +181,10 @@ impl<const N: usize> FrameDecoder<N> {
             if read + 1 == HEADER_LEN && self.announced_len() > N {
                 self.state = State::Idle;
                 self.dropped += 1;
-                return Err(FramingError::FrameTooLong { len: self.announced_len(), capacity: N });
+                return Err(FramingError::FrameTooLong {
+                    len: self.announced_len(),
+                    capacity: N,
+                });
             }
             return Ok(None);
         }
@@ -185,7 +206,11 @@ impl<const N: usize> FrameDecoder<N> {
             self.dropped += 1;
             return Err(FramingError::BadCrc { received, computed });
         }
-        Ok(Some(FrameHeader { source: self.header[0], destination: self.header[1], len }))
+        Ok(Some(FrameHeader {
+            source: self.header[0],
+            destination: self.header[1],
+            len,
+        }))
     }
 }
 
@@ -225,10 +250,24 @@ mod tests {
         let frame = encoded(0x00, 0x01, &[0x7E, 0x7D, 0x10]);
         assert_eq!(&frame[..8], &[0x7E, 0x00, 0x01, 0x03, 0x00, 0x7D, 0x5E, 0x7D]);
         assert_eq!(frame[8], 0x5D);
-        assert_eq!(frame.iter().skip(1).filter(|&&b| b == FLAG).count(), 0, "no raw flag inside the frame");
+        assert_eq!(
+            frame.iter().skip(1).filter(|&&b| b == FLAG).count(),
+            0,
+            "no raw flag inside the frame"
+        );
         let mut decoder = Decoder::new();
         let frames = frames_of(&mut decoder, &frame);
-        assert_eq!(frames, [(FrameHeader { source: 0, destination: 1, len: 3 }, std::vec![0x7E, 0x7D, 0x10])]);
+        assert_eq!(
+            frames,
+            [(
+                FrameHeader {
+                    source: 0,
+                    destination: 1,
+                    len: 3
+                },
+                std::vec![0x7E, 0x7D, 0x10]
+            )]
+        );
     }
 
     #[test]

@@ -26,7 +26,11 @@ fn rosbags_samples(per_type: usize) -> Vec<Sample> {
         .map(|line| {
             let mut parts = line.split_whitespace();
             let mut next = || parts.next().expect("three columns per line");
-            Sample { type_name: next().to_string(), packed: hex(next()), rosbags_cdr: hex(next()) }
+            Sample {
+                type_name: next().to_string(),
+                packed: hex(next()),
+                rosbags_cdr: hex(next()),
+            }
         })
         .collect()
 }
@@ -43,14 +47,30 @@ fn cdr_bytes_equal_rosbags_for_every_message() {
         let message = AnyMessage::decode_ulog(&sample.type_name, &sample.packed)
             .unwrap_or_else(|e| panic!("{}: packed record: {e}", sample.type_name));
         let len = message.encode_cdr(&mut buf).expect("MAX_CDR_SIZE fits every message");
-        assert_eq!(&sample.rosbags_cdr[..4], &CDR_LE_HEADER, "rosbags writes CDR little-endian");
-        assert_eq!(&buf[..len], &sample.rosbags_cdr[4..], "{}: our XCDR1 differs from rosbags", sample.type_name);
+        assert_eq!(
+            &sample.rosbags_cdr[..4],
+            &CDR_LE_HEADER,
+            "rosbags writes CDR little-endian"
+        );
+        assert_eq!(
+            &buf[..len],
+            &sample.rosbags_cdr[4..],
+            "{}: our XCDR1 differs from rosbags",
+            sample.type_name
+        );
 
         let decoded = AnyMessage::decode_cdr(&sample.type_name, &sample.rosbags_cdr[4..])
             .unwrap_or_else(|e| panic!("{}: decoding rosbags' bytes: {e}", sample.type_name));
         let mut packed = [0u8; msg::MAX_PACKED_SIZE];
-        let n = decoded.encode_ulog(&mut packed).expect("MAX_PACKED_SIZE fits every message");
-        assert_eq!(&packed[..n], &sample.packed[..], "{}: values read back from rosbags' bytes", sample.type_name);
+        let n = decoded
+            .encode_ulog(&mut packed)
+            .expect("MAX_PACKED_SIZE fits every message");
+        assert_eq!(
+            &packed[..n],
+            &sample.packed[..],
+            "{}: values read back from rosbags' bytes",
+            sample.type_name
+        );
     }
 }
 

@@ -57,7 +57,7 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
         let tilt = UnitQuaternion::from_euler_angles(
             rng.uniform(-1.2, 1.2),
             rng.uniform(-1.2, 1.2),
-            rng.uniform(-3.14, 3.14),
+            rng.uniform(-std::f64::consts::PI, std::f64::consts::PI),
         );
         let rotation: Rotation3<f64> =
             (UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0) * tilt)
@@ -103,7 +103,9 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
         let ours = ippe_square(corners, SIDE_M, &k).expect("accepted above");
         let flat = |j: usize| -> Vec<f64> {
             let r = ours[j].cam_from_marker.matrix();
-            let mut v: Vec<f64> = (0..3).flat_map(|row| (0..3).map(move |col| r[(row, col)])).collect();
+            let mut v: Vec<f64> = (0..3)
+                .flat_map(|row| (0..3).map(move |col| r[(row, col)]))
+                .collect();
             v.extend(ours[j].pos_cam_m.iter());
             v
         };
@@ -119,8 +121,14 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
         let same = distance(&o0, c0).max(distance(&o1, c1));
         let swapped = distance(&o0, c1).max(distance(&o1, c0));
         let d = same.min(swapped);
-        assert!(d < 1e-6, "case {i}: max difference {d:e} from OpenCV\nours {o0:?} {o1:?}\ntheirs {theirs:?}");
+        assert!(
+            d < 1e-6,
+            "case {i}: max difference {d:e} from OpenCV\nours {o0:?} {o1:?}\ntheirs {theirs:?}"
+        );
         worst = worst.max(d);
     }
-    eprintln!("IPPE vs OpenCV: {} cases, worst difference {worst:e}", cases.len());
+    eprintln!(
+        "IPPE vs OpenCV: {} cases, worst difference {worst:e}",
+        cases.len()
+    );
 }

@@ -14,7 +14,11 @@ fn script() -> String {
 
 fn frame(message: &MavMessage) -> String {
     let mut bytes = Vec::new();
-    let header = MavHeader { system_id: 2, component_id: 1, sequence: 7 };
+    let header = MavHeader {
+        system_id: 2,
+        component_id: 1,
+        sequence: 7,
+    };
     mavlink::write_v2_msg(&mut bytes, header, message).expect("writing to a Vec cannot fail");
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -50,7 +54,10 @@ fn frames_we_send_decode_in_pymavlink_as_px4_sends_them() {
         yawspeed: f32::NAN,
         ..Default::default()
     };
-    let offboard = msg::OffboardControlMode { position: true, ..Default::default() };
+    let offboard = msg::OffboardControlMode {
+        position: true,
+        ..Default::default()
+    };
     let command = msg::VehicleCommand {
         command: u32::from(msg::VehicleCommand::VEHICLE_CMD_COMPONENT_ARM_DISARM),
         param1: 1.0,
@@ -70,9 +77,18 @@ fn frames_we_send_decode_in_pymavlink_as_px4_sends_them() {
         quality: 95,
         ..Default::default()
     };
-    let mut battery = msg::BatteryStatus { current_a: 12.34, remaining: 0.76, cell_count: 4, id: 1, ..Default::default() };
+    let mut battery = msg::BatteryStatus {
+        current_a: 12.34,
+        remaining: 0.76,
+        cell_count: 4,
+        id: 1,
+        ..Default::default()
+    };
     battery.voltage_cell_v[..4].copy_from_slice(&[4.01, 4.02, 4.03, 4.04]);
-    let land = msg::VehicleLandDetected { landed: false, ..Default::default() };
+    let land = msg::VehicleLandDetected {
+        landed: false,
+        ..Default::default()
+    };
 
     let sent = [
         MavMessage::HEARTBEAT(map::heartbeat_from_status(&status)),
@@ -87,29 +103,54 @@ fn frames_we_send_decode_in_pymavlink_as_px4_sends_them() {
     ];
     let got = pymavlink_decode(&sent);
     assert_eq!(got.len(), sent.len(), "pymavlink accepted every frame (CRC, length)");
-    let by_type = |name: &str| got.iter().find(|v| v["mavpackettype"] == name).unwrap_or_else(|| panic!("{name}"));
+    let by_type = |name: &str| {
+        got.iter()
+            .find(|v| v["mavpackettype"] == name)
+            .unwrap_or_else(|| panic!("{name}"))
+    };
 
     let hb = by_type("HEARTBEAT");
     assert_eq!((num(hb, "custom_mode"), num(hb, "base_mode")), (393_216.0, 157.0));
-    assert_eq!((num(hb, "autopilot"), num(hb, "system_status"), num(hb, "_sysid")), (12.0, 4.0, 2.0));
+    assert_eq!(
+        (num(hb, "autopilot"), num(hb, "system_status"), num(hb, "_sysid")),
+        (12.0, 4.0, 2.0)
+    );
 
     let sp = by_type("SET_POSITION_TARGET_LOCAL_NED");
     assert_eq!((num(sp, "type_mask"), num(sp, "coordinate_frame")), (2552.0, 1.0));
-    assert_eq!((num(sp, "x"), num(sp, "z"), num(sp, "yaw"), num(sp, "time_boot_ms")), (4.0, -3.0, 1.25, 5000.0));
+    assert_eq!(
+        (num(sp, "x"), num(sp, "z"), num(sp, "yaw"), num(sp, "time_boot_ms")),
+        (4.0, -3.0, 1.25, 5000.0)
+    );
 
     let cmd = by_type("COMMAND_LONG");
-    assert_eq!((num(cmd, "command"), num(cmd, "param1"), num(cmd, "param2")), (400.0, 1.0, 21196.0));
+    assert_eq!(
+        (num(cmd, "command"), num(cmd, "param1"), num(cmd, "param2")),
+        (400.0, 1.0, 21196.0)
+    );
 
     let odo = by_type("ODOMETRY");
-    assert_eq!((num(odo, "frame_id"), num(odo, "child_frame_id"), num(odo, "quality")), (1.0, 1.0, 95.0));
+    assert_eq!(
+        (num(odo, "frame_id"), num(odo, "child_frame_id"), num(odo, "quality")),
+        (1.0, 1.0, 95.0)
+    );
     assert!((num(odo, "vz") + 0.3).abs() < 1e-6);
     let covariance = odo["pose_covariance"].as_array().expect("array");
-    assert!((covariance[6].as_f64().expect("number") - 0.6).abs() < 1e-6, "y variance on the diagonal");
+    assert!(
+        (covariance[6].as_f64().expect("number") - 0.6).abs() < 1e-6,
+        "y variance on the diagonal"
+    );
 
     let bat = by_type("BATTERY_STATUS");
-    let cells: Vec<f64> = bat["voltages"].as_array().expect("array")[..5].iter().map(|v| v.as_f64().unwrap()).collect();
+    let cells: Vec<f64> = bat["voltages"].as_array().expect("array")[..5]
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
     assert_eq!(cells, [4010.0, 4020.0, 4030.0, 4040.0, 65535.0]);
-    assert_eq!((num(bat, "current_battery"), num(bat, "battery_remaining")), (1234.0, 76.0));
+    assert_eq!(
+        (num(bat, "current_battery"), num(bat, "battery_remaining")),
+        (1234.0, 76.0)
+    );
 
     assert_eq!(num(by_type("EXTENDED_SYS_STATE"), "landed_state"), 3.0, "TAKEOFF");
 }
@@ -120,7 +161,11 @@ fn frames_pymavlink_packs_map_to_what_they_mean() {
     let mut bytes = Vec::new();
     for line in out.lines() {
         let hex = line.split_whitespace().nth(1).expect("NAME HEX");
-        bytes.extend((0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).expect("hex")));
+        bytes.extend(
+            (0..hex.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).expect("hex")),
+        );
     }
     let mut reader = MavlinkReader::new(&bytes[..]);
     let mut seen = 0;
@@ -134,7 +179,10 @@ fn frames_pymavlink_packs_map_to_what_they_mean() {
             }
             MavMessage::LOCAL_POSITION_NED(m) => {
                 let p = map::local_position_from_mavlink(&m);
-                assert_eq!((p.timestamp, p.x, p.y, p.z, p.vz), (123_456_000, 1.5, -2.5, -3.0, 0.125));
+                assert_eq!(
+                    (p.timestamp, p.x, p.y, p.z, p.vz),
+                    (123_456_000, 1.5, -2.5, -3.0, 0.125)
+                );
             }
             MavMessage::ATTITUDE_QUATERNION(m) => {
                 let (attitude, rates) = map::attitude_from_mavlink(&m);
@@ -143,8 +191,15 @@ fn frames_pymavlink_packs_map_to_what_they_mean() {
             }
             MavMessage::ODOMETRY(m) => {
                 let o = map::odometry_from_mavlink(&m, 1);
-                assert_eq!((o.pose_frame, o.velocity_frame), (1, 3), "LOCAL_NED pose, BODY_FRD velocity");
-                assert_eq!((o.position_variance, o.orientation_variance), ([0.5, 0.6, 0.7], [0.01, 0.02, 0.03]));
+                assert_eq!(
+                    (o.pose_frame, o.velocity_frame),
+                    (1, 3),
+                    "LOCAL_NED pose, BODY_FRD velocity"
+                );
+                assert_eq!(
+                    (o.position_variance, o.orientation_variance),
+                    ([0.5, 0.6, 0.7], [0.01, 0.02, 0.03])
+                );
                 assert_eq!((o.velocity_variance[0], o.quality, o.reset_counter), (0.2, 95, 4));
             }
             MavMessage::COMMAND_LONG(m) => {
@@ -154,7 +209,10 @@ fn frames_pymavlink_packs_map_to_what_they_mean() {
             }
             MavMessage::COMMAND_ACK(m) => {
                 let a = map::command_ack_from_mavlink(&m, 0);
-                assert_eq!((a.command, a.result), (400, msg::VehicleCommandAck::VEHICLE_CMD_RESULT_FAILED));
+                assert_eq!(
+                    (a.command, a.result),
+                    (400, msg::VehicleCommandAck::VEHICLE_CMD_RESULT_FAILED)
+                );
                 assert_eq!((a.target_system, a.target_component), (245, 191));
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {

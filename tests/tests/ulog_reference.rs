@@ -101,10 +101,7 @@ fn hex(b: &[u8]) -> String {
 /// Our reading of a log, in the lines of `PYULOG_DUMP`.
 fn dump(u: &UlogFile) -> Vec<String> {
     let mut out = vec![
-        format!(
-            "header {} {} {}",
-            u.version, u.start_timestamp_us, u.last_timestamp_us
-        ),
+        format!("header {} {} {}", u.version, u.start_timestamp_us, u.last_timestamp_us),
         format!("appended {}", u8::from(u.has_appended_data())),
     ];
     for d in &u.datasets {
@@ -139,12 +136,7 @@ fn dump(u: &UlogFile) -> Vec<String> {
         out.push(format!("param {k} {}", enc_value(v)));
     }
     for c in &u.changed_params {
-        out.push(format!(
-            "changed {} {} {}",
-            c.timestamp_us,
-            c.name,
-            enc_value(&c.value)
-        ));
+        out.push(format!("changed {} {} {}", c.timestamp_us, c.name, enc_value(&c.value)));
     }
     for (bit, params) in &u.default_params {
         for (k, v) in params {
@@ -244,10 +236,8 @@ fn write_test_log() -> Vec<u8> {
         .unwrap();
     w.parameter("MPC_XY_VEL_MAX", InfoValue::F32(12.5)).unwrap();
     w.parameter("SYS_AUTOSTART", InfoValue::I32(4001)).unwrap();
-    w.parameter_default(1, "MPC_XY_VEL_MAX", InfoValue::F32(12.0))
-        .unwrap();
-    w.parameter_default(2, "SYS_AUTOSTART", InfoValue::I32(0))
-        .unwrap();
+    w.parameter_default(1, "MPC_XY_VEL_MAX", InfoValue::F32(12.0)).unwrap();
+    w.parameter_default(2, "SYS_AUTOSTART", InfoValue::I32(0)).unwrap();
     w.add_logged(0, 0, "sensor").unwrap();
     w.add_logged(1, 1, "sensor").unwrap();
     w.add_logged(2, 0, "esc").unwrap();
@@ -261,8 +251,7 @@ fn write_test_log() -> Vec<u8> {
             w.data(1, &sensor_record(t + 1, [f32::MAX, f32::MIN_POSITIVE, -0.0], -128))
                 .unwrap();
         }
-        w.data(2, &esc_record(t + 2, [1_000 * k as i32, -(k as i32)]))
-            .unwrap();
+        w.data(2, &esc_record(t + 2, [1_000 * k as i32, -(k as i32)])).unwrap();
         if k == 20 {
             w.dropout(35).unwrap();
             w.sync().unwrap();
@@ -286,7 +275,7 @@ fn pyulog_reads_our_log_with_the_values_written() {
         "topic sensor 0 0 50",
         "topic sensor 1 1 25",
         "topic esc 0 2 50",
-        "fields esc 0 timestamp,m[0].rpm,m[0].err,m[0]._padding0[0],m[0]._padding0[1],m[1].rpm,m[1].err",
+        "fields esc 0 timestamp,m[0].rpm,m[0].err,m[0]._padding0[0],m[0]._padding0[1],m[1].rpm,m[1].err,m[1]._padding0[0],m[1]._padding0[1]",
         "fields sensor 0 timestamp,x[0],x[1],x[2],mode,label[0],label[1],label[2],label[3],label[4],label[5]",
         "value esc 0 m[1].rpm 49 i-49",
         "value esc 0 m[0].rpm 25 i25000",

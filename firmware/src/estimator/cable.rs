@@ -70,7 +70,7 @@ pub fn cable_dynamics(
         let attach_vel = state.vel_ned_m_s + r_wl * w.cross(&r);
         let d = drones[i].pos_ned_m - attach;
         let len = d.norm();
-        if !(len > 1e-6) {
+        if len.is_nan() || len <= 1e-6 {
             return None;
         }
         dirs[i] = d / len;

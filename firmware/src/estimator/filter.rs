@@ -12,7 +12,8 @@ use super::state::{ATT, Cov, LoadState, POS, RATE, VEL};
 use super::update::{Gate, update_pose};
 use crate::vision::{
     AmbiguityConfig, Camera, ChoiceBasis, DronePose, IppeError, LoadPoseMeasurement, MarkerMount,
-    MeasurementNoise, choose_solution, expected_cam_from_marker, ippe_square, load_pose_from_marker,
+    MeasurementNoise, choose_solution, expected_cam_from_marker, ippe_square,
+    load_pose_from_marker,
 };
 
 /// History length by default: 48 steps cover 150 ms of measurement latency at 300 Hz.
@@ -97,7 +98,9 @@ pub enum EstimatorError {
 impl fmt::Display for EstimatorError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::UnknownDrone { drone } => write!(f, "marker observation from unknown drone {drone}"),
+            Self::UnknownDrone { drone } => {
+                write!(f, "marker observation from unknown drone {drone}")
+            }
             Self::Ippe { drone, error } => write!(f, "drone {drone}: {error}"),
             Self::NotAfter {
                 timestamp_us,
@@ -230,10 +233,10 @@ impl<const H: usize> Estimator<H> {
 
     /// Records a drone's pose, for the quasi-static fallback.
     pub fn observe_drone_pose(&mut self, drone: usize, timestamp_us: u64, pose: DronePose) {
-        if let Some(slot) = self.drone_poses.get_mut(drone) {
-            if slot.is_none_or(|(t, _)| t <= timestamp_us) {
-                *slot = Some((timestamp_us, pose));
-            }
+        if let Some(slot) = self.drone_poses.get_mut(drone)
+            && slot.is_none_or(|(t, _)| t <= timestamp_us)
+        {
+            *slot = Some((timestamp_us, pose));
         }
     }
 
@@ -286,16 +289,24 @@ impl<const H: usize> Estimator<H> {
             return Err(EstimatorError::UnknownDrone { drone });
         }
         let setup = self.config.drones[drone];
-        let solutions = ippe_square(&obs.corners_px, self.config.marker.side_m, &setup.camera.intrinsics)
-            .map_err(|error| EstimatorError::Ippe { drone, error })?;
+        let solutions = ippe_square(
+            &obs.corners_px,
+            self.config.marker.side_m,
+            &setup.camera.intrinsics,
+        )
+        .map_err(|error| EstimatorError::Ippe { drone, error })?;
         self.observe_drone_pose(drone, obs.timestamp_us, obs.drone_pose);
         let now = *self.time_us.get_or_insert(obs.timestamp_us);
 
         if !self.is_valid() {
             // Eq. 4.7/4.8: the formation says where the load should be relative to this drone.
             let q_load = obs.drone_pose.q_ned_frd * setup.formation_load_from_drone.inverse();
-            let expected =
-                expected_cam_from_marker(&obs.drone_pose, &setup.camera, &self.config.marker, &q_load);
+            let expected = expected_cam_from_marker(
+                &obs.drone_pose,
+                &setup.camera,
+                &self.config.marker,
+                &q_load,
+            );
             let choice = choose_solution(&solutions, Some(&expected), None, &self.config.ambiguity);
             let meas = self.compose(&choice.pose, obs, &setup.camera);
             self.initialize(&meas, now, obs.timestamp_us);
@@ -320,12 +331,21 @@ impl<const H: usize> Estimator<H> {
             None => (self.x, self.p, now),
         };
 
-        let expected =
-            expected_cam_from_marker(&obs.drone_pose, &setup.camera, &self.config.marker, &x.q_ned_frd);
+        let expected = expected_cam_from_marker(
+            &obs.drone_pose,
+            &setup.camera,
+            &self.config.marker,
+            &x.q_ned_frd,
+        );
         let previous = self.last_choice[drone]
             .filter(|(t, _)| obs.timestamp_us.abs_diff(*t) <= self.config.temporal_window_us)
             .map(|(_, r)| r);
-        let choice = choose_solution(&solutions, Some(&expected), previous.as_ref(), &self.config.ambiguity);
+        let choice = choose_solution(
+            &solutions,
+            Some(&expected),
+            previous.as_ref(),
+            &self.config.ambiguity,
+        );
         let mut meas = self.compose(&choice.pose, obs, &setup.camera);
         // Step boundaries are up to half a step from the capture time: carry the measurement
         // there with the estimated motion (the error left is second order in the offset).
@@ -401,7 +421,13 @@ impl<const H: usize> Estimator<H> {
         let mut q_sum = Vector4::zeros();
         let mut count = 0.0;
         let mut reference: Option<Vector4<f64>> = None;
-        for (setup, pose) in self.config.drones.iter().zip(&self.drone_poses).take(self.config.drone_count) {
+        for (setup, pose) in self
+            .config
+            .drones
+            .iter()
+            .zip(&self.drone_poses)
+            .take(self.config.drone_count)
+        {
             let Some((_, pose)) = pose else { continue };
             let q_load = pose.q_ned_frd * setup.formation_load_from_drone.inverse();
             pos_sum += pose.pos_ned_m - q_load * setup.formation_pos_load_frd_m;
@@ -412,7 +438,8 @@ impl<const H: usize> Estimator<H> {
             count += 1.0;
         }
         let pos_var = self.config.quasi_static_pos_sigma_m * self.config.quasi_static_pos_sigma_m;
-        let att_var = self.config.quasi_static_att_sigma_rad * self.config.quasi_static_att_sigma_rad;
+        let att_var =
+            self.config.quasi_static_att_sigma_rad * self.config.quasi_static_att_sigma_rad;
         let mut pose_covariance = Matrix6::zeros();
         pose_covariance
             .fixed_view_mut::<3, 3>(0, 0)
@@ -428,7 +455,11 @@ impl<const H: usize> Estimator<H> {
                 UnitQuaternion::from_quaternion(q),
             )
         } else {
-            (EstimateSource::None, Vector3::zeros(), UnitQuaternion::identity())
+            (
+                EstimateSource::None,
+                Vector3::zeros(),
+                UnitQuaternion::identity(),
+            )
         };
         LoadPoseEstimate {
             timestamp_us,
@@ -448,7 +479,13 @@ impl<const H: usize> Estimator<H> {
         obs: &MarkerObservation,
         camera: &Camera,
     ) -> LoadPoseMeasurement {
-        load_pose_from_marker(pose, &obs.drone_pose, camera, &self.config.marker, &self.config.measurement)
+        load_pose_from_marker(
+            pose,
+            &obs.drone_pose,
+            camera,
+            &self.config.marker,
+            &self.config.measurement,
+        )
     }
 
     fn initialize(&mut self, meas: &LoadPoseMeasurement, now_us: u64, capture_us: u64) {
@@ -483,7 +520,9 @@ impl<const H: usize> Estimator<H> {
     /// Puts the corrected state at step `first` (or the present) and replays the steps after it.
     fn replay_from(&mut self, first: usize, mut x: LoadState, mut p: Cov) {
         for i in first..self.history.len() {
-            let Some(step) = self.history.get_mut(i) else { break };
+            let Some(step) = self.history.get_mut(i) else {
+                break;
+            };
             step.before.x = x;
             step.before.p = p;
             let (from, input) = (step.before.time_us, step.input);
@@ -495,7 +534,13 @@ impl<const H: usize> Estimator<H> {
 }
 
 /// Integrates one input from `from_us` to its timestamp in steps of at most `MAX_STEP_S`.
-fn propagate(config: &EstimatorConfig, x: &mut LoadState, p: &mut Cov, from_us: u64, input: &PredictInput) {
+fn propagate(
+    config: &EstimatorConfig,
+    x: &mut LoadState,
+    p: &mut Cov,
+    from_us: u64,
+    input: &PredictInput,
+) {
     let total_s = input.timestamp_us().saturating_sub(from_us) as f64 * 1e-6;
     let steps = libm::ceil(total_s / MAX_STEP_S).max(1.0);
     let dt_s = total_s / steps;

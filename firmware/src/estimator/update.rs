@@ -36,7 +36,12 @@ fn innovation(
 }
 
 /// Updates `x` and `p` with `meas` unless its squared Mahalanobis distance exceeds `gate_chi2`.
-pub fn update_pose(x: &mut LoadState, p: &mut Cov, meas: &LoadPoseMeasurement, gate_chi2: f64) -> Gate {
+pub fn update_pose(
+    x: &mut LoadState,
+    p: &mut Cov,
+    meas: &LoadPoseMeasurement,
+    gate_chi2: f64,
+) -> Gate {
     let (r, s) = innovation(x, p, meas);
     let Some(chol) = s.cholesky() else {
         return Gate::Rejected {
@@ -45,7 +50,7 @@ pub fn update_pose(x: &mut LoadState, p: &mut Cov, meas: &LoadPoseMeasurement, g
     };
     let s_inv_r = chol.solve(&r);
     let mahalanobis_sq = r.dot(&s_inv_r);
-    if !(mahalanobis_sq <= gate_chi2) {
+    if mahalanobis_sq.is_nan() || mahalanobis_sq > gate_chi2 {
         return Gate::Rejected { mahalanobis_sq };
     }
     // P H^T: the observed columns of P.

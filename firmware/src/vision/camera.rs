@@ -66,7 +66,8 @@ impl CameraMount {
         let x_cam = Vector3::new(0.0, 1.0, 0.0);
         let z_cam = Vector3::new(s, 0.0, c);
         let y_cam = z_cam.cross(&x_cam);
-        let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_cam, y_cam, z_cam]));
+        let rotation =
+            Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_cam, y_cam, z_cam]));
         Self {
             body_from_cam: UnitQuaternion::from_rotation_matrix(&rotation),
             pos_body_frd_m,
@@ -109,7 +110,11 @@ mod tests {
 
     #[test]
     fn points_behind_the_camera_do_not_project() {
-        assert!(intrinsics().project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(
+            intrinsics()
+                .project(&Vector3::new(0.0, 0.0, -1.0))
+                .is_none()
+        );
     }
 
     #[test]

@@ -54,7 +54,10 @@ impl fmt::Display for IppeError {
             Self::NonFinite => write!(f, "marker observation: non-finite corner pixel or side"),
             Self::NonPositiveSide => write!(f, "marker observation: marker side must be positive"),
             Self::DegenerateCorners => {
-                write!(f, "marker observation: the four corners do not form a quadrilateral")
+                write!(
+                    f,
+                    "marker observation: the four corners do not form a quadrilateral"
+                )
             }
         }
     }
@@ -95,15 +98,14 @@ pub fn ippe_square(
             cam_from_marker: rotation,
             pos_cam_m,
             reprojection_error_px: reprojection_rms_px(
-                corners_px,
-                side_m,
-                intrinsics,
-                &rotation,
-                &pos_cam_m,
+                corners_px, side_m, intrinsics, &rotation, &pos_cam_m,
             ),
         }
     });
-    if poses.iter().any(|p| !p.pos_cam_m.iter().all(|v| v.is_finite())) {
+    if poses
+        .iter()
+        .any(|p| !p.pos_cam_m.iter().all(|v| v.is_finite()))
+    {
         return Err(IppeError::DegenerateCorners);
     }
     if poses[1].reprojection_error_px < poses[0].reprojection_error_px {
@@ -167,7 +169,9 @@ fn square_homography(
     if !h.iter().all(|v| v.is_finite()) {
         return Err(IppeError::DegenerateCorners);
     }
-    Ok(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0))
+    Ok(Matrix3::new(
+        h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0,
+    ))
 }
 
 /// The rotation taking the unit z axis onto the direction of `v` (Rodrigues about z x v).
@@ -322,7 +326,15 @@ mod tests {
         assert!(ippe_square(&repeated, 0.2, &k).is_err());
         let nan = [[f64::NAN, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
         assert_eq!(ippe_square(&nan, 0.2, &k), Err(IppeError::NonFinite));
-        let square = [[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]];
-        assert_eq!(ippe_square(&square, 0.0, &k), Err(IppeError::NonPositiveSide));
+        let square = [
+            [300.0, 200.0],
+            [340.0, 200.0],
+            [340.0, 240.0],
+            [300.0, 240.0],
+        ];
+        assert_eq!(
+            ippe_square(&square, 0.0, &k),
+            Err(IppeError::NonPositiveSide)
+        );
     }
 }

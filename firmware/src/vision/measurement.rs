@@ -104,12 +104,14 @@ pub fn load_pose_from_marker(
     let d = lever_ned.cross_matrix();
     let r_lw = r_wl.inverse();
     let mut drone = Matrix6::zeros();
-    drone
-        .fixed_view_mut::<3, 3>(0, 0)
-        .copy_from(&(Matrix3::identity() * sq(noise.drone_pos_sigma_m) + d * d.transpose() * att_var));
+    drone.fixed_view_mut::<3, 3>(0, 0).copy_from(
+        &(Matrix3::identity() * sq(noise.drone_pos_sigma_m) + d * d.transpose() * att_var),
+    );
     let cross = -d * r_lw.matrix().transpose() * att_var;
     drone.fixed_view_mut::<3, 3>(0, 3).copy_from(&cross);
-    drone.fixed_view_mut::<3, 3>(3, 0).copy_from(&cross.transpose());
+    drone
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&cross.transpose());
     drone
         .fixed_view_mut::<3, 3>(3, 3)
         .copy_from(&(Matrix3::identity() * att_var));

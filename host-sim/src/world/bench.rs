@@ -19,14 +19,41 @@ pub struct BenchCase {
     pub realtime_factor: f64,
 }
 
-/// The cases the issue asks for: 3 drones taut, 3 and 8 drones with 15-link chains, plus elastic.
-pub fn default_cases() -> Vec<(&'static str, CableModel, usize, usize, f64)> {
-    vec![
-        ("3 drones, taut", CableModel::Taut, 1, 3, 60.0),
-        ("3 drones, elastic", CableModel::Elastic, 1, 3, 60.0),
-        ("3 drones, 15-link chains", CableModel::Chain, 15, 3, 20.0),
-        ("8 drones, 15-link chains", CableModel::Chain, 15, 8, 10.0),
-    ]
+/// One benchmark case to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseSpec {
+    pub name: String,
+    pub model: CableModel,
+    pub links: usize,
+    pub drones: usize,
+    pub dt_s: f64,
+    pub sim_s: f64,
+}
+
+/// The cases the issue asks for (3 drones taut, 3 and 8 drones with 15-link chains) plus elastic,
+/// each at the default 1 kHz step and at 400 Hz, PX4's rate-loop rate (IMU_GYRO_RATEMAX). The
+/// constraints are unconditionally stable, so the stiffest explicit parts, ground contact and the
+/// rate loop, are what bound the step; both are comfortable at 2.5 ms.
+pub fn default_cases() -> Vec<CaseSpec> {
+    let mut cases = Vec::new();
+    for (dt_s, rate) in [(0.001, "1 kHz"), (0.0025, "400 Hz")] {
+        for (what, model, links, drones, sim_s) in [
+            ("taut", CableModel::Taut, 1, 3, 60.0),
+            ("elastic", CableModel::Elastic, 1, 3, 60.0),
+            ("15-link chains", CableModel::Chain, 15, 3, 20.0),
+            ("15-link chains", CableModel::Chain, 15, 8, 10.0),
+        ] {
+            cases.push(CaseSpec {
+                name: format!("{drones} drones, {what}, {rate}"),
+                model,
+                links,
+                drones,
+                dt_s,
+                sim_s,
+            });
+        }
+    }
+    cases
 }
 
 /// A hovering world for a case (circle formation, 1 m cables, 0.6 m radius; 8 drones widen it).
@@ -47,11 +74,21 @@ pub fn case_config(model: CableModel, links: usize, drones: usize) -> WorldConfi
 }
 
 /// Runs one case for `sim_s` simulated seconds; the formation drifts slowly so the controllers work.
-pub fn run_case(name: &str, model: CableModel, links: usize, drones: usize, sim_s: f64) -> anyhow::Result<BenchCase> {
-    let cfg = case_config(model, links, drones);
-    let dt_s = cfg.dt_s;
+pub fn run_case(spec: &CaseSpec) -> anyhow::Result<BenchCase> {
+    let CaseSpec {
+        name,
+        model,
+        links,
+        drones,
+        dt_s,
+        sim_s,
+    } = spec.clone();
+    let mut cfg = case_config(model, links, drones);
+    cfg.dt_s = dt_s;
     let mut world = World::new(cfg)?;
-    let start: Vec<_> = (0..drones).map(|i| (world.drone(i).pos_ned_m, world.drone_yaw_rad(i))).collect();
+    let start: Vec<_> = (0..drones)
+        .map(|i| (world.drone(i).pos_ned_m, world.drone_yaw_rad(i)))
+        .collect();
     let t0 = Instant::now();
     let mut t = 0.0;
     while t < sim_s {
@@ -72,9 +109,12 @@ pub fn run_case(name: &str, model: CableModel, links: usize, drones: usize, sim_
     }
     let wall_s = t0.elapsed().as_secs_f64();
     let load = world.load().pos_ned_m;
-    anyhow::ensure!(load.iter().all(|v| v.is_finite()), "case {name}: the simulation diverged");
+    anyhow::ensure!(
+        load.iter().all(|v| v.is_finite()),
+        "case {name}: the simulation diverged"
+    );
     Ok(BenchCase {
-        name: name.to_string(),
+        name,
         cable: model.name().to_string(),
         links,
         drones,

@@ -32,6 +32,8 @@ pub struct RigidBody {
     /// Accumulated this step: force in NED, torque in FRD.
     pub(crate) force_ned: V3,
     pub(crate) torque_frd: V3,
+    pub(crate) pending_dx: V3,
+    pub(crate) pending_dtheta: V3,
 }
 
 impl RigidBody {
@@ -52,6 +54,8 @@ impl RigidBody {
             inv_inertia_world: Matrix3::zeros(),
             force_ned: V3::zeros(),
             torque_frd: V3::zeros(),
+            pending_dx: V3::zeros(),
+            pending_dtheta: V3::zeros(),
         }
     }
 
@@ -67,20 +71,31 @@ impl RigidBody {
     /// Refreshes the rotation matrix and world inverse inertia for the current attitude.
     pub(crate) fn refresh_frames(&mut self) {
         self.rot = self.att.to_rotation_matrix().into_inner();
+        self.inv_inertia_world = self.inv_inertia_at(&self.rot);
+    }
+
+    /// World inverse inertia R diag(1/I) R^T for the rotation `rot` (zero when held).
+    fn inv_inertia_at(&self, rot: &Matrix3<f64>) -> Matrix3<f64> {
         if self.held {
-            self.inv_inertia_world = Matrix3::zeros();
-        } else {
-            let inv = Matrix3::from_diagonal(&self.inertia_kg_m2.map(|i| 1.0 / i));
-            self.inv_inertia_world = self.rot * inv * self.rot.transpose();
+            return Matrix3::zeros();
         }
+        let d = [
+            1.0 / self.inertia_kg_m2.x,
+            1.0 / self.inertia_kg_m2.y,
+            1.0 / self.inertia_kg_m2.z,
+        ];
+        Matrix3::from_fn(|i, j| {
+            rot[(i, 0)] * d[0] * rot[(j, 0)] + rot[(i, 1)] * d[1] * rot[(j, 1)] + rot[(i, 2)] * d[2] * rot[(j, 2)]
+        })
     }
 
     /// Free motion over `dt_s` under the accumulated force and torque plus gravity.
     pub(crate) fn predict(&mut self, dt_s: f64, gravity_m_s2: f64) {
         self.prev_pos = self.pos_ned_m;
         self.prev_att = self.att;
+        // `rot` is kept current by every attitude change (`commit`, `refresh_frames`).
         self.prev_rot = self.rot;
-        self.prev_inv_inertia_world = self.inv_inertia_world;
+        self.prev_inv_inertia_world = self.inv_inertia_at(&self.prev_rot);
         if self.held {
             self.vel_ned_m_s = V3::zeros();
             self.omega_frd_rad_s = V3::zeros();
@@ -98,19 +113,44 @@ impl RigidBody {
         }
         self.force_ned = V3::zeros();
         self.torque_frd = V3::zeros();
-        self.refresh_frames();
+        self.rot = self.att.to_rotation_matrix().into_inner();
+        // The inverse inertia at the start of the step serves the whole step: it only enters
+        // linearisations and impulses, where a rotation of w dt changes nothing that matters.
+        self.inv_inertia_world = self.prev_inv_inertia_world;
     }
 
-    /// Applies a position-level correction: translation `dx` and world rotation vector `dtheta`.
+    /// Accumulates a position-level correction: translation `dx` and world rotation vector `dtheta`.
+    /// The solver sees it at once through [`RigidBody::corrected_offset`]; [`RigidBody::commit`]
+    /// folds it into the pose once per step (corrections are tiny, so first order is exact enough).
     pub(crate) fn apply_correction(&mut self, dx: &V3, dtheta: &V3) {
         if self.held {
             return;
         }
-        self.pos_ned_m += dx;
+        self.pending_dx += dx;
+        self.pending_dtheta += dtheta;
+    }
+
+    /// World offset of a body-frame point and its world position, with pending corrections.
+    #[inline]
+    pub(crate) fn corrected_offset(&self, point_frd: &V3) -> (V3, V3) {
+        let r0 = self.rot * point_frd;
+        let r = r0 + self.pending_dtheta.cross(&r0);
+        (r, self.pos_ned_m + self.pending_dx + r)
+    }
+
+    /// Folds the pending corrections into position and attitude.
+    pub(crate) fn commit(&mut self) {
+        if self.pending_dx == V3::zeros() && self.pending_dtheta == V3::zeros() {
+            return;
+        }
+        self.pos_ned_m += self.pending_dx;
+        let d = self.pending_dtheta;
         let q = self.att.into_inner();
-        let dq = Quaternion::new(0.0, dtheta.x, dtheta.y, dtheta.z) * q * 0.5;
+        let dq = Quaternion::new(0.0, d.x, d.y, d.z) * q * 0.5;
         self.att = UnitQuaternion::new_normalize(q + dq);
-        self.refresh_frames();
+        self.rot = self.att.to_rotation_matrix().into_inner();
+        self.pending_dx = V3::zeros();
+        self.pending_dtheta = V3::zeros();
     }
 
     /// Recovers velocities from the corrected motion over the step (inverse of `predict`).
@@ -129,7 +169,10 @@ impl RigidBody {
 
     pub fn kinetic_energy_j(&self) -> f64 {
         0.5 * self.mass_kg * self.vel_ned_m_s.norm_squared()
-            + 0.5 * self.omega_frd_rad_s.dot(&self.inertia_kg_m2.component_mul(&self.omega_frd_rad_s))
+            + 0.5
+                * self
+                    .omega_frd_rad_s
+                    .dot(&self.inertia_kg_m2.component_mul(&self.omega_frd_rad_s))
     }
 }
 

@@ -17,10 +17,7 @@ use super::load::LoadParams;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{file}: cannot read: {source}")]
-    Read {
-        file: String,
-        source: std::io::Error,
-    },
+    Read { file: String, source: std::io::Error },
     #[error("{file}: {message}")]
     Parse { file: String, message: String },
     #[error("{file}: key `{key}`: {message}")]
@@ -223,10 +220,7 @@ pub struct SimSection {
 
 impl Default for SimSection {
     fn default() -> Self {
-        Self {
-            dt_s: 0.001,
-            seed: 1,
-        }
+        Self { dt_s: 0.001, seed: 1 }
     }
 }
 
@@ -234,8 +228,10 @@ impl Scenario {
     /// Reads and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { file: file.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
         Self::from_toml_str(&text, &file)
     }
 
@@ -333,7 +329,10 @@ impl Scenario {
                 return bad("sensors.camera_blackout.drone", "must name a drone 1..=mission.drones");
             }
             if !(b.start_s.is_finite() && b.duration_s.is_finite() && b.duration_s >= 0.0) {
-                return bad("sensors.camera_blackout.start_s", "times must be finite, duration non-negative");
+                return bad(
+                    "sensors.camera_blackout.start_s",
+                    "times must be finite, duration non-negative",
+                );
             }
         }
         if !(self.sim.dt_s.is_finite() && self.sim.dt_s >= 1e-5 && self.sim.dt_s <= 0.01) {
@@ -453,6 +452,9 @@ pub struct WorldConfig {
 /// Kevlar cable axial stiffness used when elasticity is asked for but not given (DESIGN.md §3).
 pub const KEVLAR_EA_N: f64 = 1e5;
 
+/// Lightest chain node the solver converges for (with a load of about a kilogram and more).
+pub const MIN_CHAIN_NODE_KG: f64 = 1e-4;
+
 /// Linear density of a `chain` cable when `cable_linear_density_kg_m` is not set (a 3 mm rope).
 pub const DEFAULT_CHAIN_DENSITY_KG_M: f64 = 0.01;
 
@@ -555,7 +557,9 @@ impl WorldConfig {
                 },
             },
             thrust_scale: if e.thrust_scale > 0.0 { e.thrust_scale } else { 1.0 },
-            solver_iterations: 2,
+            // One segment per cable: the first solve is exact but for second-order terms, which the
+            // next step absorbs. Chains need a few to settle which segments are slack.
+            solver_iterations: if w.cable == CableModel::Chain { 2 } else { 1 },
             gravity_m_s2: 9.81,
         }
     }
@@ -578,11 +582,20 @@ impl WorldConfig {
         if !(self.dt_s > 0.0 && self.dt_s <= 0.01) {
             return bad("dt_s", "must be within 0 and 0.01 s");
         }
-        if !(self.cable.length_m > 0.05) {
+        if self.cable.length_m.is_nan() || self.cable.length_m <= 0.05 {
             return bad("cable.length_m", "must be above 0.05 m");
         }
         if self.cable.model != CableModel::Chain && self.cable.links != 1 {
             return bad("cable.links", "only the chain model has more than one segment");
+        }
+        if self.cable.model == CableModel::Chain {
+            let node_kg = self.cable.linear_density_kg_m * self.cable.length_m / self.cable.links as f64;
+            if node_kg < MIN_CHAIN_NODE_KG {
+                return bad(
+                    "cable.linear_density_kg_m",
+                    "chain nodes lighter than 0.1 g (density x length / links) do not converge",
+                );
+            }
         }
         if self.solver_iterations == 0 {
             return bad("solver_iterations", "must be at least 1");
@@ -653,7 +666,10 @@ camera_blackout = [{ drone = 2, start_s = 5.0, duration_s = 1.0 }]
     fn out_of_range_value_names_its_key() {
         let err = Scenario::from_toml_str("[world]\ncable_length_m = -1.0\n", "neg.toml").unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("neg.toml") && msg.contains("world.cable_length_m"), "{msg}");
+        assert!(
+            msg.contains("neg.toml") && msg.contains("world.cable_length_m"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -677,6 +693,16 @@ camera_blackout = [{ drone = 2, start_s = 5.0, duration_s = 1.0 }]
         assert_eq!(WorldConfig::default().thrust_scale, 1.0);
         assert_eq!(e.load_mass_error_kg, 0.0);
         assert_eq!(e.cable_length_error_m, 0.0);
+    }
+
+    #[test]
+    fn chain_too_light_to_converge_is_rejected() {
+        let mut cfg =
+            WorldConfig::from_scenario(&Scenario::from_toml_str("[world]\ncable = \"chain\"\n", "c.toml").unwrap());
+        cfg.check().unwrap();
+        cfg.cable.linear_density_kg_m = 1e-4;
+        let msg = cfg.check().unwrap_err().to_string();
+        assert!(msg.contains("cable.linear_density_kg_m"), "{msg}");
     }
 
     #[test]

@@ -84,6 +84,10 @@ pub struct ControllerParams {
     pub dgyro_cutoff_hz: f64,
     /// The position/velocity loop runs at this rate (PX4 runs it with each local position, ~100 Hz).
     pub position_rate_hz: f64,
+    /// The attitude loop runs with each attitude estimate (PX4: IMU_INTEG_RATE, 200-250 Hz).
+    pub attitude_rate_hz: f64,
+    /// The rate loop runs with each gyro sample (PX4: IMU_GYRO_RATEMAX, 400 Hz; 500 divides 1 kHz).
+    pub rate_loop_hz: f64,
 }
 
 impl ControllerParams {
@@ -119,6 +123,8 @@ impl ControllerParams {
             rate_int_lim: [0.3, 0.3, 0.3],
             dgyro_cutoff_hz: 30.0,
             position_rate_hz: 100.0,
+            attitude_rate_hz: 250.0,
+            rate_loop_hz: 500.0,
         }
     }
 }
@@ -157,8 +163,13 @@ pub struct Controller {
     rate_int: V3,
     ang_acc: V3,
     rate_prev: Option<V3>,
+    rate_sp: V3,
+    output: ControlOutput,
+    dt_s: f64,
     position_dt_s: f64,
     steps_per_position: u32,
+    steps_per_attitude: u32,
+    steps_per_rate: u32,
     step_count: u32,
 }
 
@@ -194,8 +205,17 @@ fn bodyz_to_attitude(body_z: &V3, yaw: f64) -> UnitQuaternion<f64> {
 
 impl Controller {
     pub fn new(p: ControllerParams, dt_s: f64) -> Self {
-        let steps_per_position = ((1.0 / (p.position_rate_hz * dt_s)).round() as u32).max(1);
+        let steps = |hz: f64| ((1.0 / (hz * dt_s)).round() as u32).max(1);
+        let steps_per_position = steps(p.position_rate_hz);
         Self {
+            rate_sp: V3::zeros(),
+            output: ControlOutput {
+                thrust: 0.0,
+                torque: V3::zeros(),
+            },
+            dt_s,
+            steps_per_attitude: steps(p.attitude_rate_hz),
+            steps_per_rate: steps(p.rate_loop_hz),
             vel_int: V3::zeros(),
             vel_dot: V3::zeros(),
             vel_prev: None,
@@ -220,7 +240,7 @@ impl Controller {
     /// Forgets integrators and filters (on disarm).
     pub fn reset(&mut self) {
         let p = self.p.clone();
-        *self = Self::new(p, self.position_dt_s / f64::from(self.steps_per_position));
+        *self = Self::new(p, self.dt_s);
     }
 
     /// Presets the vertical integrator so that `thrust` (normalised) is produced at rest.
@@ -234,14 +254,21 @@ impl Controller {
         self.thr_sp
     }
 
-    /// One controller step at the world rate; the position loop runs every few calls.
-    pub fn update(&mut self, sp: &TrajectorySetpoint, s: &ControlInput, dt_s: f64) -> ControlOutput {
-        if self.step_count.is_multiple_of(self.steps_per_position) {
+    /// One call per world step; each loop runs at its own rate and holds its output in between.
+    pub fn update(&mut self, sp: &TrajectorySetpoint, s: &ControlInput) -> ControlOutput {
+        let n = self.step_count;
+        self.step_count = self.step_count.wrapping_add(1);
+        if n.is_multiple_of(self.steps_per_position) {
             self.position_loop(sp, s);
         }
-        self.step_count = self.step_count.wrapping_add(1);
-        let rate_sp = self.attitude_loop(s);
-        self.rate_loop(&rate_sp, s, dt_s)
+        if n.is_multiple_of(self.steps_per_attitude) {
+            self.rate_sp = self.attitude_loop(s);
+        }
+        if n.is_multiple_of(self.steps_per_rate) {
+            let rate_sp = self.rate_sp;
+            self.output = self.rate_loop(&rate_sp, s, self.dt_s * f64::from(self.steps_per_rate));
+        }
+        self.output
     }
 
     fn position_loop(&mut self, sp: &TrajectorySetpoint, s: &ControlInput) {
@@ -301,7 +328,11 @@ impl Controller {
         // Acceleration to thrust (PositionControl::_accelerationControl).
         let z_specific_force = -g + acc_sp.z;
         let mut body_z = V3::new(-acc_sp.x, -acc_sp.y, -z_specific_force);
-        body_z = if body_z.norm() > 1e-9 { body_z.normalize() } else { V3::new(0.0, 0.0, 1.0) };
+        body_z = if body_z.norm() > 1e-9 {
+            body_z.normalize()
+        } else {
+            V3::new(0.0, 0.0, 1.0)
+        };
         let tilt_max = p.mpc_tiltmax_air_deg.to_radians();
         let up = V3::new(0.0, 0.0, 1.0);
         let angle = body_z.dot(&up).clamp(-1.0, 1.0).acos();
@@ -339,7 +370,11 @@ impl Controller {
         let produced = [thr_sp.x * (g / hover), thr_sp.y * (g / hover)];
         let acc_xy_sq = acc_sp.x.powi(2) + acc_sp.y.powi(2);
         let produced_sq = produced[0].powi(2) + produced[1].powi(2);
-        let limited = if acc_xy_sq > produced_sq { produced } else { [acc_sp.x, acc_sp.y] };
+        let limited = if acc_xy_sq > produced_sq {
+            produced
+        } else {
+            [acc_sp.x, acc_sp.y]
+        };
         vel_error.x -= arw_gain * (acc_sp.x - limited[0]);
         vel_error.y -= arw_gain * (acc_sp.y - limited[1]);
         if !s.landed {
@@ -364,7 +399,11 @@ impl Controller {
             }
         }
         let mag = thr_sp.norm();
-        let bz = if mag > 1e-9 { -thr_sp / mag } else { V3::new(0.0, 0.0, 1.0) };
+        let bz = if mag > 1e-9 {
+            -thr_sp / mag
+        } else {
+            V3::new(0.0, 0.0, 1.0)
+        };
         self.att_sp = bodyz_to_attitude(&bz, yaw_sp);
     }
 
@@ -389,7 +428,12 @@ impl Controller {
         let w = q_mix.w.clamp(-1.0, 1.0);
         let z = q_mix.k.clamp(-1.0, 1.0);
         qd = qd_red
-            * UnitQuaternion::new_normalize(Quaternion::new((yaw_w * w.acos()).cos(), 0.0, 0.0, (yaw_w * z.asin()).sin()));
+            * UnitQuaternion::new_normalize(Quaternion::new(
+                (yaw_w * w.acos()).cos(),
+                0.0,
+                0.0,
+                (yaw_w * z.asin()).sin(),
+            ));
         let mut qe = (q.inverse() * qd).into_inner();
         if qe.w < 0.0 {
             qe = -qe;
@@ -457,7 +501,7 @@ mod tests {
     #[test]
     fn at_the_setpoint_the_cascade_asks_for_hover_thrust_and_no_torque() {
         let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
-        let out = c.update(&TrajectorySetpoint::position_yaw([0.0; 3], 0.0), &level_input(), 0.001);
+        let out = c.update(&TrajectorySetpoint::position_yaw([0.0; 3], 0.0), &level_input());
         assert!((out.thrust - 0.60).abs() < 1e-9, "{out:?}");
         assert!(out.torque.norm() < 1e-9);
     }
@@ -465,11 +509,11 @@ mod tests {
     #[test]
     fn setpoint_north_tilts_the_thrust_north() {
         let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
-        c.update(&TrajectorySetpoint::position_yaw([1.0, 0.0, 0.0], 0.0), &level_input(), 0.001);
+        c.update(&TrajectorySetpoint::position_yaw([1.0, 0.0, 0.0], 0.0), &level_input());
         let thr = c.thrust_setpoint();
         assert!(thr.x > 0.0 && thr.y.abs() < 1e-9, "{thr:?}");
         // Pitching nose down (negative pitch rate) tilts thrust forward.
-        let out = c.update(&TrajectorySetpoint::position_yaw([1.0, 0.0, 0.0], 0.0), &level_input(), 0.001);
+        let out = c.update(&TrajectorySetpoint::position_yaw([1.0, 0.0, 0.0], 0.0), &level_input());
         assert!(out.torque.y < 0.0, "{out:?}");
     }
 
@@ -480,7 +524,7 @@ mod tests {
             velocity: [0.0, 0.0, -1.0],
             ..TrajectorySetpoint::default()
         };
-        c.update(&sp, &level_input(), 0.001);
+        c.update(&sp, &level_input());
         // Climb: more than hover thrust (NED z negative is up).
         assert!(c.thrust_setpoint().z < -0.60);
     }
@@ -493,7 +537,7 @@ mod tests {
             velocity: [f32::NAN; 3],
             ..TrajectorySetpoint::default()
         };
-        c.update(&sp, &level_input(), 0.001);
+        c.update(&sp, &level_input());
         let t = c.thrust_setpoint();
         let tilt = (t.x.hypot(t.y)).atan2(-t.z).to_degrees();
         assert!(tilt <= 45.0 + 1e-6, "{tilt}");

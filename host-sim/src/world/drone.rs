@@ -37,7 +37,12 @@ impl DroneParams {
             moment_coeff: 0.016,
             tau_up_s: 0.0125,
             tau_down_s: 0.025,
-            feet_frd_m: [[0.12, 0.12, 0.12], [0.12, -0.12, 0.12], [-0.12, 0.12, 0.12], [-0.12, -0.12, 0.12]],
+            feet_frd_m: [
+                [0.12, 0.12, 0.12],
+                [0.12, -0.12, 0.12],
+                [-0.12, 0.12, 0.12],
+                [-0.12, -0.12, 0.12],
+            ],
         }
     }
 
@@ -111,6 +116,8 @@ pub struct Propulsion {
     pub motors: [Motor; 4],
     mixer: Mixer,
     params: DroneParams,
+    /// Last mixer input and the rotor speed commands it gave (the rate loop holds its output).
+    last: Option<(ControlOutput, [f64; 4])>,
 }
 
 impl Propulsion {
@@ -120,16 +127,25 @@ impl Propulsion {
             motors: [m; 4],
             mixer: Mixer::new(params),
             params: params.clone(),
+            last: None,
         }
     }
 
     /// Runs the mixer and motor lags for one step; `None` stops the motors (disarmed).
     pub fn step(&mut self, out: Option<&ControlOutput>) {
         let wmax = self.params.max_rotor_speed_rad_s;
-        let u = out.map(|o| self.mixer.mix(o)).unwrap_or([0.0; 4]);
-        for (m, ui) in self.motors.iter_mut().zip(u) {
-            // Linear thrust model: commanded thrust fraction u needs w = wmax sqrt(u).
-            m.step(wmax * ui.max(0.0).sqrt());
+        let cmd = match (out, self.last) {
+            (None, _) => [0.0; 4],
+            (Some(o), Some((prev, cmd))) if prev == *o => cmd,
+            (Some(o), _) => {
+                // Linear thrust model: commanded thrust fraction u needs w = wmax sqrt(u).
+                let cmd = self.mixer.mix(o).map(|u| wmax * u.max(0.0).sqrt());
+                self.last = Some((*o, cmd));
+                cmd
+            }
+        };
+        for (m, c) in self.motors.iter_mut().zip(cmd) {
+            m.step(c);
         }
     }
 

@@ -32,6 +32,11 @@ impl Contact {
     /// normal force (positive when touching).
     pub fn apply(&self, body: &mut RigidBody, points_frd: &[V3]) -> f64 {
         let mut normal_total = 0.0;
+        // Far above the ground no point can touch it.
+        let reach = points_frd.iter().map(|p| p.norm()).fold(0.0, f64::max);
+        if body.pos_ned_m.z + reach < 0.0 {
+            return 0.0;
+        }
         for p in points_frd {
             let r = body.rot * p;
             let z = body.pos_ned_m.z + r.z;

@@ -48,7 +48,11 @@ impl LoadParams {
     /// Attachment of cable `i` of `n` in the load frame: angle 2 pi i / n from the load's x axis.
     pub fn attachment_frd(&self, i: usize, n: usize) -> V3 {
         let th = std::f64::consts::TAU * i as f64 / n as f64;
-        V3::new(self.attach_radius_m * th.cos(), self.attach_radius_m * th.sin(), self.attach_z_m)
+        V3::new(
+            self.attach_radius_m * th.cos(),
+            self.attach_radius_m * th.sin(),
+            self.attach_z_m,
+        )
     }
 
     /// Bottom corners and top corners in the load frame (ground contact points).

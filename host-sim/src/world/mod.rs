@@ -225,13 +225,15 @@ impl World {
                     omega_frd_rad_s: b.omega_frd_rad_s,
                     landed: u.landed,
                 };
-                let out = u.controller.update(&u.setpoint, &input, dt);
+                let out = u.controller.update(&u.setpoint, &input);
                 u.propulsion.step(Some(&out));
             } else {
                 u.propulsion.step(None);
             }
             let air_frd = b.rot.transpose() * (b.vel_ned_m_s - wind);
-            let (f, t) = u.propulsion.wrench_frd(self.cfg.thrust_scale, self.cfg.air.rotor_drag_coeff, &air_frd);
+            let (f, t) = u
+                .propulsion
+                .wrench_frd(self.cfg.thrust_scale, self.cfg.air.rotor_drag_coeff, &air_frd);
             b.force_ned += b.rot * f;
             b.torque_frd += t;
             u.landed = ground && u.contact.apply(b, &self.feet) > 0.0;
@@ -250,7 +252,8 @@ impl World {
         }
         self.load.predict(dt, g);
         self.cables.predict_nodes(dt, g, &wind, rho, ground);
-        self.cables.solve(&mut self.drones, &mut self.load, dt, self.cfg.solver_iterations);
+        self.cables
+            .solve(&mut self.drones, &mut self.load, dt, self.cfg.solver_iterations);
         for b in self.drones.iter_mut() {
             b.finish(dt);
         }
@@ -304,7 +307,7 @@ impl World {
     }
 
     /// For tests and tools: move, pin (`held`) or push a drone. Call [`World::relayout_cables`] after
-    /// moving it if the cables are chains.
+    /// changing its pose (it refreshes the body frames and re-lays chain nodes).
     pub fn drone_mut(&mut self, i: usize) -> &mut RigidBody {
         &mut self.drones[i]
     }
@@ -313,6 +316,7 @@ impl World {
         &self.load
     }
 
+    /// As [`World::drone_mut`], for the load.
     pub fn load_mut(&mut self) -> &mut RigidBody {
         &mut self.load
     }

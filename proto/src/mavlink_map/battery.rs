@@ -1,8 +1,8 @@
 //! BATTERY_STATUS.
 
+use mavlink::dialects::common::{BATTERY_STATUS_DATA, MavBatteryFunction, MavBatteryType};
 #[cfg(feature = "std")]
 use mavlink::dialects::common::{MavBatteryChargeState, MavBatteryFault, MavBatteryMode};
-use mavlink::dialects::common::{BATTERY_STATUS_DATA, MavBatteryFunction, MavBatteryType};
 
 use crate::msg::BatteryStatus;
 
@@ -12,7 +12,11 @@ const NO_CELL: u16 = u16::MAX;
 const NO_TEMPERATURE: i16 = i16::MAX;
 
 fn millivolts(volts: f32) -> u16 {
-    if volts.is_finite() && volts >= 0.0 { (volts * 1000.0).round().min(f32::from(NO_CELL - 1)) as u16 } else { NO_CELL }
+    if volts.is_finite() && volts >= 0.0 {
+        libm::roundf(volts * 1000.0).min(f32::from(NO_CELL - 1)) as u16
+    } else {
+        NO_CELL
+    }
 }
 
 /// BATTERY_STATUS as PX4 sends it: per-cell voltages when the cell count is known, otherwise the
@@ -37,21 +41,37 @@ pub fn battery_status_to_mavlink(battery: &BatteryStatus) -> BATTERY_STATUS_DATA
         *ext = if *cell == NO_CELL { 0 } else { *cell };
     }
     BATTERY_STATUS_DATA {
-        current_consumed: if battery.discharged_mah >= 0.0 { battery.discharged_mah.round() as i32 } else { -1 },
+        current_consumed: if battery.discharged_mah >= 0.0 {
+            libm::roundf(battery.discharged_mah) as i32
+        } else {
+            -1
+        },
         energy_consumed: -1,
         temperature: if battery.temperature.is_finite() {
-            (battery.temperature * 100.0).round().clamp(-32_768.0, 32_766.0) as i16
+            libm::roundf(battery.temperature * 100.0).clamp(-32_768.0, 32_766.0) as i16
         } else {
             NO_TEMPERATURE
         },
         voltages,
-        current_battery: if battery.current_a >= 0.0 { (battery.current_a * 100.0).round().min(32_767.0) as i16 } else { -1 },
+        current_battery: if battery.current_a >= 0.0 {
+            libm::roundf(battery.current_a * 100.0).min(32_767.0) as i16
+        } else {
+            -1
+        },
         id: battery.id.saturating_sub(1),
         battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
         mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-        battery_remaining: if battery.remaining >= 0.0 { (battery.remaining * 100.0).round() as i8 } else { -1 },
+        battery_remaining: if battery.remaining >= 0.0 {
+            libm::roundf(battery.remaining * 100.0) as i8
+        } else {
+            -1
+        },
         #[cfg(feature = "std")]
-        time_remaining: if battery.time_remaining_s.is_finite() { battery.time_remaining_s.round() as i32 } else { 0 },
+        time_remaining: if battery.time_remaining_s.is_finite() {
+            libm::roundf(battery.time_remaining_s) as i32
+        } else {
+            0
+        },
         #[cfg(feature = "std")]
         charge_state: match battery.warning {
             BatteryStatus::BATTERY_WARNING_LOW => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
@@ -81,16 +101,36 @@ pub fn battery_status_from_mavlink(message: &BATTERY_STATUS_DATA, timestamp_us: 
     let mut battery = BatteryStatus {
         timestamp: timestamp_us,
         connected: present > 0,
-        current_a: if message.current_battery >= 0 { f32::from(message.current_battery) / 100.0 } else { -1.0 },
-        discharged_mah: if message.current_consumed >= 0 { message.current_consumed as f32 } else { -1.0 },
-        remaining: if message.battery_remaining >= 0 { f32::from(message.battery_remaining) / 100.0 } else { -1.0 },
-        temperature: if message.temperature == NO_TEMPERATURE { f32::NAN } else { f32::from(message.temperature) / 100.0 },
+        current_a: if message.current_battery >= 0 {
+            f32::from(message.current_battery) / 100.0
+        } else {
+            -1.0
+        },
+        discharged_mah: if message.current_consumed >= 0 {
+            message.current_consumed as f32
+        } else {
+            -1.0
+        },
+        remaining: if message.battery_remaining >= 0 {
+            f32::from(message.battery_remaining) / 100.0
+        } else {
+            -1.0
+        },
+        temperature: if message.temperature == NO_TEMPERATURE {
+            f32::NAN
+        } else {
+            f32::from(message.temperature) / 100.0
+        },
         id: message.id.saturating_add(1),
         ..BatteryStatus::default()
     };
     #[cfg(feature = "std")]
     {
-        battery.time_remaining_s = if message.time_remaining > 0 { message.time_remaining as f32 } else { f32::NAN };
+        battery.time_remaining_s = if message.time_remaining > 0 {
+            message.time_remaining as f32
+        } else {
+            f32::NAN
+        };
     }
     if present > 1 {
         battery.cell_count = present as u8;
@@ -125,7 +165,10 @@ mod tests {
         battery.voltage_v = battery.voltage_cell_v.iter().sum();
         let message = battery_status_to_mavlink(&battery);
         assert_eq!(&message.voltages[..5], &[4012, 4020, 3998, 4005, NO_CELL]);
-        assert_eq!((message.current_battery, message.battery_remaining, message.temperature), (1234, 76, 3150));
+        assert_eq!(
+            (message.current_battery, message.battery_remaining, message.temperature),
+            (1234, 76, 3150)
+        );
         let back = battery_status_from_mavlink(&message, 0);
         assert_eq!((back.cell_count, back.id), (4, 1));
         assert!((back.voltage_v - battery.voltage_v).abs() < 1e-3);
@@ -135,7 +178,12 @@ mod tests {
 
     #[test]
     fn unknown_cell_count_sends_pack_voltage() {
-        let battery = BatteryStatus { voltage_v: 16.2, current_a: -1.0, remaining: -1.0, ..Default::default() };
+        let battery = BatteryStatus {
+            voltage_v: 16.2,
+            current_a: -1.0,
+            remaining: -1.0,
+            ..Default::default()
+        };
         let message = battery_status_to_mavlink(&battery);
         assert_eq!((message.voltages[0], message.voltages[1]), (16_200, NO_CELL));
         assert_eq!((message.current_battery, message.battery_remaining), (-1, -1));

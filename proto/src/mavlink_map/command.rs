@@ -65,6 +65,8 @@ pub fn command_ack_to_mavlink(ack: &VehicleCommandAck) -> Result<COMMAND_ACK_DAT
     })
 }
 
+// Without std the extension fields are absent and the update fills them.
+#[allow(clippy::needless_update)]
 pub fn command_ack_from_mavlink(message: &COMMAND_ACK_DATA, timestamp_us: u64) -> VehicleCommandAck {
     VehicleCommandAck {
         timestamp: timestamp_us,
@@ -103,19 +105,30 @@ mod tests {
         assert_eq!((message.param1, message.param2, message.target_system), (1.0, 6.0, 3));
         let back = command_from_mavlink(&message, 245, 191, 9);
         assert_eq!((back.command, back.param2, back.confirmation), (176, 6.0, 1));
-        assert_eq!((back.source_system, back.source_component, back.from_external), (245, 191, true));
+        assert_eq!(
+            (back.source_system, back.source_component, back.from_external),
+            (245, 191, true)
+        );
     }
 
     #[test]
     fn command_outside_the_common_dialect_is_refused() {
-        let command = VehicleCommand { command: 60_000, ..Default::default() };
+        let command = VehicleCommand {
+            command: 60_000,
+            ..Default::default()
+        };
         assert_eq!(command_to_mavlink(&command), Err(MapError::UnknownCommand(60_000)));
     }
 
     #[test]
     fn ack_result_values_are_shared() {
         for result in 0..=6u8 {
-            let ack = VehicleCommandAck { command: 400, result, result_param1: 50, ..Default::default() };
+            let ack = VehicleCommandAck {
+                command: 400,
+                result,
+                result_param1: 50,
+                ..Default::default()
+            };
             let message = command_ack_to_mavlink(&ack).unwrap();
             assert_eq!(message.result as u8, result);
             let back = command_ack_from_mavlink(&message, 1);

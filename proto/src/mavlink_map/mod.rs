@@ -48,7 +48,10 @@ impl fmt::Display for MapError {
             Self::NoCustomMode => write!(f, "HEARTBEAT base_mode lacks MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"),
             Self::UnknownPx4Mode { main, sub } => write!(f, "custom mode main {main} sub {sub} is not a PX4 mode"),
             Self::UnsupportedFrame(frame) => {
-                write!(f, "SET_POSITION_TARGET_LOCAL_NED frame {frame}: PX4 takes MAV_FRAME_LOCAL_NED (1) or MAV_FRAME_BODY_NED (8)")
+                write!(
+                    f,
+                    "SET_POSITION_TARGET_LOCAL_NED frame {frame}: PX4 takes MAV_FRAME_LOCAL_NED (1) or MAV_FRAME_BODY_NED (8)"
+                )
             }
         }
     }

@@ -48,7 +48,10 @@ impl Px4Mode {
     }
 
     pub const fn from_custom_mode(custom_mode: u32) -> Self {
-        Self { main: (custom_mode >> 16) as u8, sub: (custom_mode >> 24) as u8 }
+        Self {
+            main: (custom_mode >> 16) as u8,
+            sub: (custom_mode >> 24) as u8,
+        }
     }
 }
 
@@ -125,9 +128,14 @@ mod tests {
     #[test]
     fn every_selectable_nav_state_round_trips() {
         for nav_state in 0..Vs::NAVIGATION_STATE_MAX {
-            let Some(mode) = px4_mode_from_nav_state(nav_state) else { continue };
+            let Some(mode) = px4_mode_from_nav_state(nav_state) else {
+                continue;
+            };
             let back = nav_state_from_px4_mode(mode).unwrap();
-            let shared = matches!(nav_state, Vs::NAVIGATION_STATE_TERMINATION | Vs::NAVIGATION_STATE_DESCEND);
+            let shared = matches!(
+                nav_state,
+                Vs::NAVIGATION_STATE_TERMINATION | Vs::NAVIGATION_STATE_DESCEND
+            );
             assert!(back == nav_state || shared, "nav_state {nav_state} came back as {back}");
         }
     }

@@ -134,7 +134,10 @@ mod tests {
     use super::*;
 
     fn position_only() -> OffboardControlMode {
-        OffboardControlMode { position: true, ..Default::default() }
+        OffboardControlMode {
+            position: true,
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -158,8 +161,15 @@ mod tests {
     #[test]
     fn velocity_in_body_frame_is_turned_by_heading() {
         let mut message = setpoint_to_mavlink(
-            &TrajectorySetpoint { velocity: [1.0, 0.0, -0.5], position: [f32::NAN; 3], ..Default::default() },
-            &OffboardControlMode { velocity: true, ..Default::default() },
+            &TrajectorySetpoint {
+                velocity: [1.0, 0.0, -0.5],
+                position: [f32::NAN; 3],
+                ..Default::default()
+            },
+            &OffboardControlMode {
+                velocity: true,
+                ..Default::default()
+            },
             1,
             1,
         );
@@ -178,6 +188,9 @@ mod tests {
     fn other_frames_are_refused() {
         let mut message = setpoint_to_mavlink(&TrajectorySetpoint::default(), &position_only(), 1, 1);
         message.coordinate_frame = MavFrame::MAV_FRAME_GLOBAL;
-        assert_eq!(setpoint_from_mavlink(&message, 0.0, 0), Err(MapError::UnsupportedFrame(0)));
+        assert_eq!(
+            setpoint_from_mavlink(&message, 0.0, 0),
+            Err(MapError::UnsupportedFrame(0))
+        );
     }
 }

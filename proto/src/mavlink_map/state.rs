@@ -55,7 +55,8 @@ pub fn attitude_to_mavlink(attitude: &VehicleAttitude, body_rates: [f32; 3]) -> 
         rollspeed: body_rates[0],
         pitchspeed: body_rates[1],
         yawspeed: body_rates[2],
-        repr_offset_q: [0.0; 4],
+        // repr_offset_q (an extension) stays zero: no representation offset.
+        ..ATTITUDE_QUATERNION_DATA::DEFAULT
     }
 }
 
@@ -125,10 +126,10 @@ pub fn odometry_to_mavlink(odometry: &Odo) -> ODOMETRY_DATA {
 }
 
 /// The odometry an ODOMETRY tells; `timestamp_us` is when it arrived.
+// Without std the extension fields are absent and the update fills them.
+#[allow(clippy::needless_update)]
 pub fn odometry_from_mavlink(message: &ODOMETRY_DATA, timestamp_us: u64) -> Odo {
-    let diagonal = |covariance: &[f32; 21], first: usize| {
-        [0, 1, 2].map(|i| covariance[COVARIANCE_DIAGONAL[first + i]])
-    };
+    let diagonal = |covariance: &[f32; 21], first: usize| [0, 1, 2].map(|i| covariance[COVARIANCE_DIAGONAL[first + i]]);
     Odo {
         timestamp: timestamp_us,
         timestamp_sample: message.time_usec,
@@ -206,7 +207,11 @@ mod tests {
 
     #[test]
     fn attitude_quaternion_keeps_w_first() {
-        let attitude = VehicleAttitude { timestamp: 2_000, q: [0.7, 0.0, 0.7, 0.1], ..Default::default() };
+        let attitude = VehicleAttitude {
+            timestamp: 2_000,
+            q: [0.7, 0.0, 0.7, 0.1],
+            ..Default::default()
+        };
         let message = attitude_to_mavlink(&attitude, [0.1, 0.2, 0.3]);
         assert_eq!((message.q1, message.q3, message.yawspeed), (0.7, 0.7, 0.3));
         let (back, rates) = attitude_from_mavlink(&message);

@@ -1,8 +1,7 @@
 //! HEARTBEAT and EXTENDED_SYS_STATE: the vehicle's mode, arming and landed state.
 
 use mavlink::dialects::common::{
-    EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavModeFlag, MavState, MavType,
-    MavVtolState,
+    EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavModeFlag, MavState, MavType, MavVtolState,
 };
 use num_traits::FromPrimitive;
 
@@ -60,11 +59,17 @@ pub fn status_from_heartbeat(
     component_id: u8,
     timestamp_us: u64,
 ) -> Result<Vs, MapError> {
-    if !heartbeat.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) {
+    if !heartbeat
+        .base_mode
+        .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    {
         return Err(MapError::NoCustomMode);
     }
     let mode = Px4Mode::from_custom_mode(heartbeat.custom_mode);
-    let nav_state = nav_state_from_px4_mode(mode).ok_or(MapError::UnknownPx4Mode { main: mode.main, sub: mode.sub })?;
+    let nav_state = nav_state_from_px4_mode(mode).ok_or(MapError::UnknownPx4Mode {
+        main: mode.main,
+        sub: mode.sub,
+    })?;
     let terminated = heartbeat.system_status == MavState::MAV_STATE_FLIGHT_TERMINATION;
     Ok(Vs {
         timestamp: timestamp_us,
@@ -73,9 +78,16 @@ pub fn status_from_heartbeat(
         } else {
             Vs::ARMING_STATE_DISARMED
         },
-        nav_state: if terminated { Vs::NAVIGATION_STATE_TERMINATION } else { nav_state },
+        nav_state: if terminated {
+            Vs::NAVIGATION_STATE_TERMINATION
+        } else {
+            nav_state
+        },
         nav_state_user_intention: nav_state,
-        failsafe: matches!(heartbeat.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY),
+        failsafe: matches!(
+            heartbeat.system_status,
+            MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY
+        ),
         system_type: heartbeat.mavtype as u8,
         vehicle_type: match heartbeat.mavtype {
             MavType::MAV_TYPE_QUADROTOR
@@ -104,11 +116,17 @@ pub fn extended_sys_state_from_land_detected(land: &VehicleLandDetected, nav_sta
             _ => MavLandedState::MAV_LANDED_STATE_IN_AIR,
         }
     };
-    EXTENDED_SYS_STATE_DATA { vtol_state: MavVtolState::MAV_VTOL_STATE_MC, landed_state }
+    EXTENDED_SYS_STATE_DATA {
+        vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
+        landed_state,
+    }
 }
 
 /// The land-detector flags an EXTENDED_SYS_STATE implies.
-pub fn land_detected_from_extended_sys_state(state: &EXTENDED_SYS_STATE_DATA, timestamp_us: u64) -> VehicleLandDetected {
+pub fn land_detected_from_extended_sys_state(
+    state: &EXTENDED_SYS_STATE_DATA,
+    timestamp_us: u64,
+) -> VehicleLandDetected {
     let on_ground = state.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND;
     VehicleLandDetected {
         timestamp: timestamp_us,
@@ -127,7 +145,11 @@ mod tests {
     fn status(nav_state: u8, armed: bool) -> Vs {
         Vs {
             nav_state,
-            arming_state: if armed { Vs::ARMING_STATE_ARMED } else { Vs::ARMING_STATE_DISARMED },
+            arming_state: if armed {
+                Vs::ARMING_STATE_ARMED
+            } else {
+                Vs::ARMING_STATE_DISARMED
+            },
             system_type: MavType::MAV_TYPE_QUADROTOR as u8,
             ..Vs::default()
         }
@@ -154,7 +176,10 @@ mod tests {
             let sent = status(nav_state, armed);
             let got = status_from_heartbeat(&heartbeat_from_status(&sent), 2, 1, 5).unwrap();
             assert_eq!((got.nav_state, got.arming_state), (sent.nav_state, sent.arming_state));
-            assert_eq!((got.system_id, got.component_id, got.vehicle_type), (2, 1, Vs::VEHICLE_TYPE_ROTARY_WING));
+            assert_eq!(
+                (got.system_id, got.component_id, got.vehicle_type),
+                (2, 1, Vs::VEHICLE_TYPE_ROTARY_WING)
+            );
         }
     }
 
@@ -167,7 +192,10 @@ mod tests {
 
     #[test]
     fn landed_state_follows_land_detector_and_mode() {
-        let mut land = VehicleLandDetected { landed: true, ..Default::default() };
+        let mut land = VehicleLandDetected {
+            landed: true,
+            ..Default::default()
+        };
         let state = extended_sys_state_from_land_detected(&land, Vs::NAVIGATION_STATE_AUTO_TAKEOFF);
         assert_eq!(state.landed_state, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
         assert!(land_detected_from_extended_sys_state(&state, 0).landed);

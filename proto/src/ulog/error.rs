@@ -81,19 +81,12 @@ impl fmt::Display for UlogError {
             Self::BadMagic { offset } => {
                 write!(f, "bad ULog magic at byte offset {offset}: not a ULog file")
             }
-            Self::TruncatedHeader { len } => write!(
-                f,
-                "ULog header truncated at byte offset {len}: {len} of 16 bytes"
-            ),
+            Self::TruncatedHeader { len } => write!(f, "ULog header truncated at byte offset {len}: {len} of 16 bytes"),
             Self::Truncated { offset, have, need } => write!(
                 f,
                 "ULog message at byte offset {offset} truncated: input ends after {have} of its {need} bytes"
             ),
-            Self::TooLarge {
-                offset,
-                len,
-                capacity,
-            } => write!(
+            Self::TooLarge { offset, len, capacity } => write!(
                 f,
                 "ULog message at byte offset {offset} has {len} bytes, more than the parser buffer of {capacity}"
             ),

@@ -144,9 +144,7 @@ impl FormatError {
 impl<'a> FormatDef<'a> {
     /// Parses and checks a whole definition (`name:type field;...`).
     pub fn parse(definition: &'a str) -> Result<Self, FormatError> {
-        let (name, fields) = definition
-            .split_once(':')
-            .ok_or(FormatError::MissingColon)?;
+        let (name, fields) = definition.split_once(':').ok_or(FormatError::MissingColon)?;
         if name.is_empty() {
             return Err(FormatError::EmptyName);
         }
@@ -159,10 +157,7 @@ impl<'a> FormatDef<'a> {
 
     /// The fields in order. Every item is `Ok` after a successful [`FormatDef::parse`].
     pub fn fields(&self) -> impl Iterator<Item = Result<FieldDef<'a>, FormatError>> + 'a {
-        self.fields
-            .split(';')
-            .filter(|f| !f.is_empty())
-            .map(parse_field)
+        self.fields.split(';').filter(|f| !f.is_empty()).map(parse_field)
     }
 }
 
@@ -195,8 +190,7 @@ mod tests {
 
     #[test]
     fn parses_scalars_arrays_and_nested_fields() {
-        let def = FormatDef::parse("esc_status:uint64_t timestamp;float[4] rpm;esc_report[8] esc;")
-            .unwrap();
+        let def = FormatDef::parse("esc_status:uint64_t timestamp;float[4] rpm;esc_report[8] esc;").unwrap();
         assert_eq!(def.name, "esc_status");
         let fields: heapless::Vec<FieldDef<'_>, 4> = def.fields().map(Result::unwrap).collect();
         assert_eq!(

@@ -271,8 +271,7 @@ pub(crate) fn decode(kind: u8, payload: &[u8], offset: u64) -> Result<UlogMessag
         }
         msg_type::ADD_LOGGED => {
             too_short(3)?;
-            let name = core::str::from_utf8(&payload[3..])
-                .map_err(|_| bad("message name is not UTF-8"))?;
+            let name = core::str::from_utf8(&payload[3..]).map_err(|_| bad("message name is not UTF-8"))?;
             UlogMessage::AddLogged {
                 multi_id: payload[0],
                 msg_id: u16_at(payload, 1),
@@ -350,10 +349,7 @@ mod tests {
             InfoValue::decode("int32_t", &7i32.to_le_bytes()),
             Some(InfoValue::I32(7))
         );
-        assert_eq!(
-            InfoValue::decode("char[3]", b"abc"),
-            Some(InfoValue::Chars(b"abc"))
-        );
+        assert_eq!(InfoValue::decode("char[3]", b"abc"), Some(InfoValue::Chars(b"abc")));
         assert_eq!(
             InfoValue::decode("uint8_t[2]", &[1, 2]),
             Some(InfoValue::Raw {

@@ -19,7 +19,6 @@ pub mod file;
 #[cfg(all(test, feature = "std"))]
 mod testlog;
 
-
 pub use error::UlogError;
 pub use message::{FileHeader, FlagBits, InfoValue, UlogMessage};
 

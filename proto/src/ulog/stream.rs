@@ -9,7 +9,7 @@
 //! appended offset is dropped and parsing resumes at that offset.
 
 use super::message::{FileHeader, decode};
-use super::{HEADER_LEN, MAGIC, MAX_MESSAGE_LEN, MESSAGE_HEADER_LEN, UlogError, UlogMessage};
+use super::{HEADER_LEN, MAGIC, MAX_MESSAGE_LEN, MESSAGE_HEADER_LEN, UlogError, UlogMessage, msg_type};
 
 /// One message and the absolute byte offset of its header in the log.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,7 +64,7 @@ impl Control {
         None
     }
 
-    /// Applies what the parser must know from a completed message (the flag bits).
+    /// Applies what the parser must know from the flag bits.
     fn observe<'m>(
         &mut self,
         item: Result<UlogMessage<'m>, UlogError>,
@@ -185,13 +185,14 @@ impl<const N: usize> StreamParser<N> {
             }
             if input.len() >= total {
                 ctl.pos += total as u64;
-                let item = decode(input[2], &input[MESSAGE_HEADER_LEN..total], start);
+                let kind = input[2];
+                let mut item = decode(kind, &input[MESSAGE_HEADER_LEN..total], start);
+                if kind == msg_type::FLAG_BITS {
+                    item = ctl.observe(item, start);
+                }
                 return Step {
                     consumed: total,
-                    item: Some(ctl.observe(item, start).map(|message| Parsed {
-                        offset: start,
-                        message,
-                    })),
+                    item: Some(item.map(|message| Parsed { offset: start, message })),
                 };
             }
         }
@@ -203,10 +204,7 @@ impl<const N: usize> StreamParser<N> {
             consumed = (MESSAGE_HEADER_LEN - self.buf.len()).min(input.len());
             self.extend(&input[..consumed]);
             if self.buf.len() < MESSAGE_HEADER_LEN {
-                return Step {
-                    consumed,
-                    item: None,
-                };
+                return Step { consumed, item: None };
             }
             let total = self.message_len();
             let ctl = &mut self.ctl;
@@ -223,10 +221,7 @@ impl<const N: usize> StreamParser<N> {
                     self.buf.clear();
                     Self::jump(ctl, at, 0);
                 }
-                return Step {
-                    consumed,
-                    item: None,
-                };
+                return Step { consumed, item: None };
             }
             if total > N {
                 self.buf.clear();
@@ -246,19 +241,17 @@ impl<const N: usize> StreamParser<N> {
         self.extend(&input[consumed..consumed + take]);
         consumed += take;
         if self.buf.len() < total {
-            return Step {
-                consumed,
-                item: None,
-            };
+            return Step { consumed, item: None };
         }
         self.buf_done = true;
-        let item = decode(self.buf[2], &self.buf[MESSAGE_HEADER_LEN..total], start);
+        let kind = self.buf[2];
+        let mut item = decode(kind, &self.buf[MESSAGE_HEADER_LEN..total], start);
+        if kind == msg_type::FLAG_BITS {
+            item = self.ctl.observe(item, start);
+        }
         Step {
             consumed,
-            item: Some(self.ctl.observe(item, start).map(|message| Parsed {
-                offset: start,
-                message,
-            })),
+            item: Some(item.map(|message| Parsed { offset: start, message })),
         }
     }
 
@@ -279,9 +272,7 @@ impl<const N: usize> StreamParser<N> {
         match self.ctl.state {
             State::Failed(err) => Err(err),
             State::Header if self.ctl.pos == 0 => Err(UlogError::Empty),
-            State::Header => Err(UlogError::TruncatedHeader {
-                len: self.buf.len(),
-            }),
+            State::Header => Err(UlogError::TruncatedHeader { len: self.buf.len() }),
             State::Messages if self.buf.is_empty() || self.buf_done => Ok(()),
             State::Messages => Err(UlogError::Truncated {
                 offset: self.ctl.pos - self.buf.len() as u64,
@@ -411,11 +402,7 @@ mod tests {
                     seen.push(format!("I {key} {value:?}"));
                     'I'
                 }
-                UlogMessage::InfoMultiple {
-                    continued,
-                    key,
-                    value,
-                } => {
+                UlogMessage::InfoMultiple { continued, key, value } => {
                     seen.push(format!("M {continued} {key} {value:?}"));
                     'M'
                 }
@@ -431,11 +418,7 @@ mod tests {
                     seen.push(format!("Q {default_types} {key} {value:?}"));
                     'Q'
                 }
-                UlogMessage::AddLogged {
-                    multi_id,
-                    msg_id,
-                    name,
-                } => {
+                UlogMessage::AddLogged { multi_id, msg_id, name } => {
                     seen.push(format!("A {msg_id} {multi_id} {name}"));
                     'A'
                 }
@@ -454,7 +437,11 @@ mod tests {
                     timestamp_us,
                     text,
                 } => {
-                    seen.push(format!("L {} {timestamp_us} {}", level as char, String::from_utf8_lossy(text)));
+                    seen.push(format!(
+                        "L {} {timestamp_us} {}",
+                        level as char,
+                        String::from_utf8_lossy(text)
+                    ));
                     'L'
                 }
                 UlogMessage::LoggingTagged {
@@ -586,7 +573,10 @@ mod tests {
         let mut log = sample_log();
         log[0] = b'X';
         let (items, end) = parse_chunks::<MAX_MESSAGE_LEN>(&[&log]);
-        assert_eq!(items, [format!("{:?}", Err::<Parsed<'_>, _>(UlogError::BadMagic { offset: 0 }))]);
+        assert_eq!(
+            items,
+            [format!("{:?}", Err::<Parsed<'_>, _>(UlogError::BadMagic { offset: 0 }))]
+        );
         assert_eq!(end, Err(UlogError::BadMagic { offset: 0 }));
         assert_eq!(
             format!("{}", UlogError::BadMagic { offset: 0 }),
@@ -688,11 +678,13 @@ mod tests {
         };
         assert_eq!(items.len(), 2, "nothing after the fatal error: {items:?}");
         assert_eq!(end, Err(err));
-        assert!(FlagBits {
-            incompat: [2, 0, 0, 0, 0, 0, 0, 0],
-            ..FlagBits::default()
-        }
-        .has_unknown_incompat());
+        assert!(
+            FlagBits {
+                incompat: [2, 0, 0, 0, 0, 0, 0, 0],
+                ..FlagBits::default()
+            }
+            .has_unknown_incompat()
+        );
         let _ = InfoValue::Bool(true);
     }
 

@@ -47,14 +47,11 @@ pub fn sample_log() -> Vec<u8> {
     }
     w.info("sys_name", InfoValue::Chars(b"slung")).unwrap();
     w.info("ver_hw_rev", InfoValue::U32(7)).unwrap();
-    w.info_multiple(false, "perf", InfoValue::Chars(b"part one "))
-        .unwrap();
-    w.info_multiple(true, "perf", InfoValue::Chars(b"part two"))
-        .unwrap();
+    w.info_multiple(false, "perf", InfoValue::Chars(b"part one ")).unwrap();
+    w.info_multiple(true, "perf", InfoValue::Chars(b"part two")).unwrap();
     w.parameter("MPC_XY_VEL", InfoValue::F32(2.5)).unwrap();
     w.parameter("SYS_AUTOSTART", InfoValue::I32(4001)).unwrap();
-    w.parameter_default(0b11, "MPC_XY_VEL", InfoValue::F32(3.0))
-        .unwrap();
+    w.parameter_default(0b11, "MPC_XY_VEL", InfoValue::F32(3.0)).unwrap();
     w.add_logged(0, 0, "esc_status").unwrap();
     w.add_logged(1, 0, "imu").unwrap();
     w.add_logged(2, 1, "imu").unwrap();

@@ -155,12 +155,7 @@ impl<S: ByteSink> UlogWriter<S> {
     }
 
     /// `M`: one part of a multi-part information; `continued` for every part after the first.
-    pub fn info_multiple(
-        &mut self,
-        continued: bool,
-        key: &str,
-        value: InfoValue<'_>,
-    ) -> WResult<(), S::Error> {
+    pub fn info_multiple(&mut self, continued: bool, key: &str, value: InfoValue<'_>) -> WResult<(), S::Error> {
         self.key_value(msg_type::INFO_MULTIPLE, &[u8::from(continued)], key, value)
     }
 
@@ -170,12 +165,7 @@ impl<S: ByteSink> UlogWriter<S> {
     }
 
     /// `Q`: a default parameter value; `default_types` bit 0 system, bit 1 current setup.
-    pub fn parameter_default(
-        &mut self,
-        default_types: u8,
-        name: &str,
-        value: InfoValue<'_>,
-    ) -> WResult<(), S::Error> {
+    pub fn parameter_default(&mut self, default_types: u8, name: &str, value: InfoValue<'_>) -> WResult<(), S::Error> {
         self.key_value(msg_type::PARAMETER_DEFAULT, &[default_types], name, value)
     }
 
@@ -202,13 +192,7 @@ impl<S: ByteSink> UlogWriter<S> {
     }
 
     /// `C`: a tagged logged string.
-    pub fn logging_tagged(
-        &mut self,
-        level: u8,
-        tag: u16,
-        timestamp_us: u64,
-        text: &str,
-    ) -> WResult<(), S::Error> {
+    pub fn logging_tagged(&mut self, level: u8, tag: u16, timestamp_us: u64, text: &str) -> WResult<(), S::Error> {
         let (tag, ts) = (tag.to_le_bytes(), timestamp_us.to_le_bytes());
         self.message(msg_type::LOGGING_TAGGED, &[&[level], &tag, &ts, text.as_bytes()])
     }
@@ -224,13 +208,7 @@ impl<S: ByteSink> UlogWriter<S> {
     }
 
     /// Writes `key_len, "type key", value` after the `prefix` bytes.
-    fn key_value(
-        &mut self,
-        kind: u8,
-        prefix: &[u8],
-        key: &str,
-        value: InfoValue<'_>,
-    ) -> WResult<(), S::Error> {
+    fn key_value(&mut self, kind: u8, prefix: &[u8], key: &str, value: InfoValue<'_>) -> WResult<(), S::Error> {
         let mut num = [0u8; 8];
         // "char[65535]" is the longest type text made here.
         let mut type_text = heapless::String::<16>::new();
@@ -262,10 +240,7 @@ impl<S: ByteSink> UlogWriter<S> {
 
     fn message(&mut self, kind: u8, parts: &[&[u8]]) -> WResult<(), S::Error> {
         let len: usize = parts.iter().map(|p| p.len()).sum();
-        let size = u16::try_from(len).map_err(|_| WriteError::TooLong {
-            msg_type: kind,
-            len,
-        })?;
+        let size = u16::try_from(len).map_err(|_| WriteError::TooLong { msg_type: kind, len })?;
         let [lo, hi] = size.to_le_bytes();
         self.put(&[lo, hi, kind])?;
         for part in parts {

@@ -52,6 +52,7 @@ pub struct Cables {
     pub(crate) lambda: Vec<f64>,
     pub(crate) damp_impulse: Vec<f64>,
     pub(crate) active: Vec<bool>,
+    pub(crate) taut_prev: Vec<bool>,
     pub(crate) stretch_m: Vec<f64>,
     pub(crate) scratch: solver::Scratch,
     pub(crate) tensions: Vec<CableTension>,
@@ -60,7 +61,11 @@ pub struct Cables {
 impl Cables {
     /// Cables for `n` drones; `load_attach_frd[i]` is cable i's attachment on the load.
     pub fn new(cfg: &CableConfig, n: usize, drone_attach_frd: V3, load_attach_frd: Vec<V3>) -> Self {
-        let k = if cfg.model == CableModel::Chain { cfg.links.max(1) } else { 1 };
+        let k = if cfg.model == CableModel::Chain {
+            cfg.links.max(1)
+        } else {
+            1
+        };
         let seg_len_m = cfg.length_m / k as f64;
         let compliance = match (cfg.model, cfg.stiffness_n) {
             (CableModel::Taut, _) | (_, None) => 0.0,
@@ -74,8 +79,8 @@ impl Cables {
             seg_len_m,
             compliance,
             damping_ratio: cfg.damping_ratio,
-            // Massless chain nodes would be infinitely mobile; keep a floor.
-            node_mass_kg: (cfg.linear_density_kg_m * seg_len_m).max(1e-7),
+            // `WorldConfig::check` keeps chain nodes above `MIN_CHAIN_NODE_KG`.
+            node_mass_kg: cfg.linear_density_kg_m * seg_len_m,
             node_drag: 0.5 * cfg.drag_cd * cfg.diameter_m * seg_len_m,
             drone_attach_frd,
             load_attach_frd,
@@ -87,6 +92,7 @@ impl Cables {
             lambda: vec![0.0; n * k],
             damp_impulse: vec![0.0; n * k],
             active: vec![false; n * k],
+            taut_prev: vec![false; n * k],
             stretch_m: vec![0.0; n * k],
             scratch: solver::Scratch::new(n, k),
             tensions: vec![CableTension::default(); n],
@@ -108,7 +114,11 @@ impl Cables {
 
     /// Mass to lump on each end body: half a segment for chains, half the cable otherwise.
     pub fn end_mass_kg(cfg: &CableConfig) -> f64 {
-        let k = if cfg.model == CableModel::Chain { cfg.links.max(1) } else { 1 };
+        let k = if cfg.model == CableModel::Chain {
+            cfg.links.max(1)
+        } else {
+            1
+        };
         0.5 * cfg.linear_density_kg_m * cfg.length_m / k as f64
     }
 
@@ -131,30 +141,40 @@ impl Cables {
         }
     }
 
-    /// Lays every cable's nodes on the straight line between its ends, shortened into a slack
-    /// vee if the ends are closer than the cable is long.
+    /// Lays every cable's nodes between its ends: straight if the ends are a cable length apart,
+    /// otherwise as a vee hanging in the vertical plane of the chord, each half half the cable long.
     pub fn lay_out(&mut self, drones: &[RigidBody], load: &RigidBody) {
         if self.k == 1 {
             return;
         }
-        for c in 0..self.n {
-            let (a, b) = self.end_points(c, &drones[c], load);
-            let dist = (b - a).norm();
-            let total = self.seg_len_m * self.k as f64;
-            // Sag the middle down so the polyline has the cable's length (a vee, good enough to start).
-            let half = total / 2.0;
-            let sag = (half * half - (dist / 2.0).powi(2)).max(0.0).sqrt();
+        let km1 = self.k - 1;
+        for (c, drone) in drones.iter().enumerate().take(self.n) {
+            let (a, b) = self.end_points(c, drone, load);
+            let chord = b - a;
+            let dist = chord.norm();
+            let half = self.seg_len_m * self.k as f64 / 2.0;
+            let depth = (half * half - (dist / 2.0).powi(2)).max(0.0).sqrt();
+            // Downward direction perpendicular to the chord (straight down for a vertical-free chord).
+            let u = if dist > 1e-9 { chord / dist } else { V3::x() };
+            let mut down = V3::z() - u * u.z;
+            down = if down.norm() > 1e-9 { down.normalize() } else { V3::x() };
+            let apex = a + chord * 0.5 + down * depth;
             for j in 1..self.k {
                 let f = j as f64 / self.k as f64;
-                let vee = 1.0 - (2.0 * f - 1.0).abs();
-                let mut p = a + (b - a) * f + V3::new(0.0, 0.0, sag * vee);
+                let mut p = if f <= 0.5 {
+                    a + (apex - a) * (2.0 * f)
+                } else {
+                    apex + (b - apex) * (2.0 * f - 1.0)
+                };
                 p.z = p.z.min(0.0);
-                let idx = c * (self.k - 1) + j - 1;
+                let idx = c * km1 + j - 1;
                 self.p_pos[idx] = p;
                 self.p_prev[idx] = p;
                 self.p_vel[idx] = V3::zeros();
             }
         }
+        self.lambda.iter_mut().for_each(|l| *l = 0.0);
+        self.taut_prev.iter_mut().for_each(|t| *t = false);
     }
 
     /// Gravity, drag and ground for the interior nodes, then free motion (symplectic Euler).
@@ -172,12 +192,18 @@ impl Cables {
                     // Drag across the local tangent, semi-implicit so the lightest nodes stay stable.
                     let prev = if j == 0 { self.p_pos[i] } else { self.p_pos[i - 1] };
                     let next = if j + 1 == km1 { self.p_pos[i] } else { self.p_pos[i + 1] };
-                    let t = next - prev;
-                    let tn = t.norm();
                     let rel = v - wind_ned;
-                    let perp = if tn > 1e-9 { rel - t * (rel.dot(&t) / (tn * tn)) } else { rel };
-                    let c_drag = density * self.node_drag * perp.norm() / self.node_mass_kg;
-                    v -= perp * (c_drag * dt_s / (1.0 + c_drag * dt_s));
+                    if rel.norm_squared() > 1e-8 {
+                        let t = next - prev;
+                        let tn2 = t.norm_squared();
+                        let perp = if tn2 > 1e-18 {
+                            rel - t * (rel.dot(&t) / tn2)
+                        } else {
+                            rel
+                        };
+                        let c_drag = density * self.node_drag * perp.norm() / self.node_mass_kg;
+                        v -= perp * (c_drag * dt_s / (1.0 + c_drag * dt_s));
+                    }
                 }
                 self.p_force[i] = V3::zeros();
                 self.p_prev[i] = self.p_pos[i];

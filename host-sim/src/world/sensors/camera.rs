@@ -91,7 +91,11 @@ fn segment_distance(p0: &V3, p1: &V3, q0: &V3, q1: &V3) -> f64 {
     let b = d1.dot(&d2);
     let denom = a * e - b * b;
     let s_max = 1.0 - (0.01 / a.sqrt()).min(1.0);
-    let mut s = if denom > 1e-12 { ((b * f - c * e) / denom).clamp(0.0, s_max) } else { 0.0 };
+    let mut s = if denom > 1e-12 {
+        ((b * f - c * e) / denom).clamp(0.0, s_max)
+    } else {
+        0.0
+    };
     let mut t = (b * s + f) / e;
     if t < 0.0 {
         t = 0.0;
@@ -126,7 +130,10 @@ mod tests {
         let c = cfg();
         let e = Extrinsics::new(&c);
         let axis = e.rot_body_from_cam * V3::z();
-        let (ex, ey) = (e.rot_body_from_cam * V3::x() * 0.01, e.rot_body_from_cam * V3::y() * 0.01);
+        let (ex, ey) = (
+            e.rot_body_from_cam * V3::x() * 0.01,
+            e.rot_body_from_cam * V3::y() * 0.01,
+        );
         let corners = [ex, ey, -ex, -ey].map(|d| axis * 2.0 + d);
         let px = project_marker(&c, &V3::zeros(), &e.rot_body_from_cam, &corners, &(-axis), &[]).unwrap();
         let mean_u: f64 = px.iter().map(|p| p[0]).sum::<f64>() / 4.0;
@@ -139,8 +146,13 @@ mod tests {
         let c = cfg();
         let e = Extrinsics::new(&c);
         let axis = e.rot_body_from_cam * V3::z();
-        let corners = [V3::new(0.01, 0.0, 0.0), V3::new(0.0, 0.01, 0.0), V3::new(-0.01, 0.0, 0.0), V3::new(0.0, -0.01, 0.0)]
-            .map(|d| axis * 2.0 + d);
+        let corners = [
+            V3::new(0.01, 0.0, 0.0),
+            V3::new(0.0, 0.01, 0.0),
+            V3::new(-0.01, 0.0, 0.0),
+            V3::new(0.0, -0.01, 0.0),
+        ]
+        .map(|d| axis * 2.0 + d);
         let mid = axis * 1.0;
         let side = e.rot_body_from_cam * V3::x();
         let cable = [(mid - side, mid + side)];

@@ -138,9 +138,17 @@ impl Sensors {
         let cap = |rate: f64| ((rate * 2.0).ceil() as usize).max(16);
         Self {
             odom_every: every(cfg.odometry_rate_hz, dt_s),
-            imu_every: if cfg.load_imu { every(cfg.imu_rate_hz, dt_s) } else { u64::MAX },
+            imu_every: if cfg.load_imu {
+                every(cfg.imu_rate_hz, dt_s)
+            } else {
+                u64::MAX
+            },
             truth_every: every(cfg.load_truth_rate_hz, dt_s),
-            cam_every: if cfg.camera.enabled { every(cfg.camera.rate_hz, dt_s) } else { u64::MAX },
+            cam_every: if cfg.camera.enabled {
+                every(cfg.camera.rate_hz, dt_s)
+            } else {
+                u64::MAX
+            },
             delay_steps,
             history: vec![
                 Snapshot {
@@ -240,12 +248,17 @@ impl Sensors {
     }
 
     fn push_odometry(&mut self, i: usize, t_us: u64, s: &Snapshot, rng: &mut StdRng) {
-        let (pn, vn, an) = (self.cfg.position_noise_m, self.cfg.velocity_noise_m_s, self.cfg.attitude_noise_rad);
+        let (pn, vn, an) = (
+            self.cfg.position_noise_m,
+            self.cfg.velocity_noise_m_s,
+            self.cfg.attitude_noise_rad,
+        );
         let pos = s.pos + V3::new(noise(rng, pn), noise(rng, pn), noise(rng, pn));
         let vel = s.vel + V3::new(noise(rng, vn), noise(rng, vn), noise(rng, vn));
         let mut q = s.q;
         if an > 0.0 {
-            let dq = nalgebra::UnitQuaternion::from_scaled_axis(V3::new(noise(rng, an), noise(rng, an), noise(rng, an)));
+            let dq =
+                nalgebra::UnitQuaternion::from_scaled_axis(V3::new(noise(rng, an), noise(rng, an), noise(rng, an)));
             let qq = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3])) * dq;
             q = [qq.w, qq.i, qq.j, qq.k];
         }

@@ -83,49 +83,56 @@ impl Column {
     }
 
     /// Value `i` as f64 (exact for all types but 64-bit integers above 2^53).
+    // One cast for every element type, f64 included.
+    #[allow(clippy::unnecessary_cast)]
     pub fn get_f64(&self, i: usize) -> Option<f64> {
         each!(self, v => v.get(i).map(|&x| x as f64))
     }
 
     /// All values as f64 (see [`Column::get_f64`]).
+    #[allow(clippy::unnecessary_cast)]
     pub fn to_f64_vec(&self) -> Vec<f64> {
         each!(self, v => v.iter().map(|&x| x as f64).collect())
     }
 
-    /// Decodes the field of type `ty` at `offset` from every `stride`-byte record of `records`.
-    pub(crate) fn decode(ty: BaseType, records: &[u8], stride: usize, offset: usize) -> Self {
+    /// The field of type `ty` at `offset` in each record starting at `records[i]` in `bytes`.
+    ///
+    /// Every record lies whole in `bytes` and holds the field (the layout's invariant); a value
+    /// outside `bytes` would read as 0 rather than panic.
+    pub(crate) fn gather(ty: BaseType, bytes: &[u8], records: &[usize], offset: usize) -> Self {
+        let at = |r: usize| r + offset;
         match ty {
-            BaseType::I8 => Self::I8(gather(records, stride, offset, |[b]| b as i8)),
-            BaseType::U8 => Self::U8(gather(records, stride, offset, |[b]| b)),
-            BaseType::Bool => Self::Bool(gather(records, stride, offset, |[b]| b)),
-            BaseType::Char => Self::Char(gather(records, stride, offset, |[b]| b as i8)),
-            BaseType::I16 => Self::I16(gather(records, stride, offset, i16::from_le_bytes)),
-            BaseType::U16 => Self::U16(gather(records, stride, offset, u16::from_le_bytes)),
-            BaseType::I32 => Self::I32(gather(records, stride, offset, i32::from_le_bytes)),
-            BaseType::U32 => Self::U32(gather(records, stride, offset, u32::from_le_bytes)),
-            BaseType::F32 => Self::F32(gather(records, stride, offset, f32::from_le_bytes)),
-            BaseType::I64 => Self::I64(gather(records, stride, offset, i64::from_le_bytes)),
-            BaseType::U64 => Self::U64(gather(records, stride, offset, u64::from_le_bytes)),
-            BaseType::F64 => Self::F64(gather(records, stride, offset, f64::from_le_bytes)),
+            BaseType::I8 => Self::I8(collect(bytes, records, at, |[b]| b as i8)),
+            BaseType::U8 => Self::U8(collect(bytes, records, at, |[b]| b)),
+            BaseType::Bool => Self::Bool(collect(bytes, records, at, |[b]| b)),
+            BaseType::Char => Self::Char(collect(bytes, records, at, |[b]| b as i8)),
+            BaseType::I16 => Self::I16(collect(bytes, records, at, i16::from_le_bytes)),
+            BaseType::U16 => Self::U16(collect(bytes, records, at, u16::from_le_bytes)),
+            BaseType::I32 => Self::I32(collect(bytes, records, at, i32::from_le_bytes)),
+            BaseType::U32 => Self::U32(collect(bytes, records, at, u32::from_le_bytes)),
+            BaseType::F32 => Self::F32(collect(bytes, records, at, f32::from_le_bytes)),
+            BaseType::I64 => Self::I64(collect(bytes, records, at, i64::from_le_bytes)),
+            BaseType::U64 => Self::U64(collect(bytes, records, at, u64::from_le_bytes)),
+            BaseType::F64 => Self::F64(collect(bytes, records, at, f64::from_le_bytes)),
         }
     }
 }
 
-/// One value per record; `offset + W <= stride` holds for every layout field.
-fn gather<T, const W: usize>(
-    records: &[u8],
-    stride: usize,
-    offset: usize,
+#[inline(always)]
+fn collect<T, const W: usize>(
+    bytes: &[u8],
+    records: &[usize],
+    at: impl Fn(usize) -> usize,
     from: impl Fn([u8; W]) -> T,
 ) -> Vec<T> {
-    if stride == 0 || offset + W > stride {
-        return Vec::new();
-    }
     records
-        .chunks_exact(stride)
-        .map(|r| {
+        .iter()
+        .map(|&r| {
+            let start = at(r);
             let mut b = [0u8; W];
-            b.copy_from_slice(&r[offset..offset + W]);
+            if let Some(src) = bytes.get(start..start + W) {
+                b.copy_from_slice(src);
+            }
             from(b)
         })
         .collect()
@@ -137,18 +144,18 @@ mod tests {
     use std::vec;
 
     #[test]
-    fn decodes_strided_little_endian_fields() {
+    fn gathers_little_endian_fields_of_records_in_place() {
         // Two records of (u16, f32).
         let mut rec = Vec::new();
         for (a, b) in [(1u16, 0.5f32), (513, -2.0)] {
             rec.extend_from_slice(&a.to_le_bytes());
             rec.extend_from_slice(&b.to_le_bytes());
         }
-        assert_eq!(
-            Column::decode(BaseType::U16, &rec, 6, 0),
-            Column::U16(vec![1, 513])
-        );
-        let c = Column::decode(BaseType::F32, &rec, 6, 2);
+        let records = [0, 6];
+        let a = Column::gather(BaseType::U16, &rec, &records, 0);
+        let c = Column::gather(BaseType::F32, &rec, &records, 2);
+        assert_eq!(a, Column::U16(vec![1, 513]));
+        assert_eq!(Column::gather(BaseType::U64, &rec, &[8], 0), Column::U64(vec![0]));
         assert_eq!(c, Column::F32(vec![0.5, -2.0]));
         assert_eq!(c.get_f64(1), Some(-2.0));
         assert_eq!(c.len(), 2);

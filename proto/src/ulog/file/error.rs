@@ -124,10 +124,7 @@ impl fmt::Display for UlogFileError {
                 path: Some(path),
                 problem,
             } => write!(f, "{}: {problem}", path.display()),
-            Self::Invalid {
-                path: None,
-                problem,
-            } => problem.fmt(f),
+            Self::Invalid { path: None, problem } => problem.fmt(f),
         }
     }
 }

@@ -68,11 +68,7 @@ impl Layout {
         let mut prefix = String::new();
         let mut budget = MAX_VISITS;
         layout.flatten(name, &mut prefix, formats, 0, &mut budget)?;
-        while layout
-            .fields
-            .last()
-            .is_some_and(|f| f.name.starts_with("_padding"))
-        {
+        while layout.fields.last().is_some_and(|f| f.name.starts_with("_padding")) {
             layout.fields.pop();
         }
         layout.size = layout.fields.last().map_or(0, |f| f.offset + f.ty.size());
@@ -200,10 +196,7 @@ mod tests {
         let f = formats(&["a:uint64_t timestamp;b x;", "b:a y;"]);
         assert_eq!(Layout::build("a", &f), Err(LayoutError::TooDeep));
         let f = formats(&["a:uint64_t timestamp;nope x;"]);
-        assert_eq!(
-            Layout::build("a", &f),
-            Err(LayoutError::UnknownType("nope".into()))
-        );
+        assert_eq!(Layout::build("a", &f), Err(LayoutError::UnknownType("nope".into())));
         let f = formats(&["a:double[9000] x;"]);
         assert_eq!(Layout::build("a", &f), Err(LayoutError::TooLarge));
         let f = formats(&["a:b[65535] x;", "b:c[65535] y;", "c:"]);

@@ -11,8 +11,8 @@ mod layout;
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 use std::string::String;
+use std::sync::Arc;
 use std::vec::Vec;
 
 pub use column::Column;
@@ -271,9 +271,7 @@ impl UlogFile {
 
     /// The dataset of a topic instance.
     pub fn dataset(&self, name: &str, multi_id: u8) -> Option<&Dataset> {
-        self.datasets
-            .iter()
-            .find(|d| d.name == name && d.multi_id == multi_id)
+        self.datasets.iter().find(|d| d.name == name && d.multi_id == multi_id)
     }
 
     /// Whether the log has appended data (incompat flag bit 0).
@@ -287,10 +285,7 @@ impl UlogFile {
     }
 
     fn read(bytes: &[u8], strict: bool) -> Result<Self, UlogFileError> {
-        let invalid = |problem| UlogFileError::Invalid {
-            path: None,
-            problem,
-        };
+        let invalid = |problem| UlogFileError::Invalid { path: None, problem };
         let mut reader = Reader::default();
         // Boxed: the parser's buffer holds a whole 64 KiB message.
         let mut parser: std::boxed::Box<StreamParser> = std::boxed::Box::default();
@@ -318,7 +313,7 @@ impl UlogFile {
             }
             Err(e) => return Err(invalid(Problem::Stream(e))),
         }
-        Ok(reader.finish())
+        Ok(reader.finish(bytes))
     }
 }
 
@@ -328,7 +323,9 @@ struct Subscription {
     multi_id: u8,
     msg_id: u16,
     layout: Arc<Layout>,
-    records: Vec<u8>,
+    /// File offsets of the records: decoding waits until their count is known, and reads them
+    /// in place rather than copying them.
+    records: Vec<usize>,
 }
 
 #[derive(Default)]
@@ -361,11 +358,7 @@ impl Reader {
             UlogMessage::Info { key, value } => {
                 f.info.insert(key.into(), Value::from_info(value));
             }
-            UlogMessage::InfoMultiple {
-                continued,
-                key,
-                value,
-            } => {
+            UlogMessage::InfoMultiple { continued, key, value } => {
                 let value = Value::from_info(value);
                 match f.info_multiple.get_mut(key) {
                     Some(lists) => match lists.last_mut() {
@@ -402,11 +395,7 @@ impl Reader {
                         .insert(key.into(), value.clone());
                 }
             }
-            UlogMessage::AddLogged {
-                multi_id,
-                msg_id,
-                name,
-            } => {
+            UlogMessage::AddLogged { multi_id, msg_id, name } => {
                 self.in_data = true;
                 self.subscribe(offset, multi_id, msg_id, name);
             }
@@ -507,7 +496,8 @@ impl Reader {
             });
             return;
         }
-        sub.records.extend_from_slice(data);
+        // The record follows the message header and the msg_id.
+        sub.records.push(offset as usize + 5);
         if let Some(at) = layout.timestamp_offset {
             let mut ts = [0u8; 8];
             ts.copy_from_slice(&data[at..at + 8]);
@@ -518,21 +508,21 @@ impl Reader {
         }
     }
 
-    fn finish(mut self) -> UlogFile {
+    fn finish(mut self, bytes: &[u8]) -> UlogFile {
         let mut datasets: Vec<Dataset> = self
             .subs
             .into_iter()
             .filter(|s| !s.records.is_empty())
             .map(|s| {
-                let stride = s.layout.size;
+                // Column by column, each a tight loop of one type over the records in place.
                 let columns = s
                     .layout
                     .fields
                     .iter()
-                    .map(|f| Column::decode(f.ty, &s.records, stride, f.offset))
+                    .map(|f| Column::gather(f.ty, bytes, &s.records, f.offset))
                     .collect();
                 Dataset {
-                    len: s.records.len() / stride.max(1),
+                    len: s.records.len(),
                     name: s.name,
                     multi_id: s.multi_id,
                     msg_id: s.msg_id,
@@ -545,5 +535,159 @@ impl Reader {
         self.file.datasets = datasets;
         self.file.problems = self.problems;
         self.file
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::format;
+    use std::vec;
+
+    use super::*;
+    use crate::ulog::testlog::{FORMATS, esc_record, imu_record, sample_log};
+    use crate::ulog::writer::UlogWriter;
+
+    #[test]
+    fn sample_log_gives_topics_columns_info_and_params() {
+        let u = UlogFile::parse(&sample_log()).unwrap();
+        assert_eq!((u.version, u.start_timestamp_us), (1, 1_000));
+        assert_eq!(u.last_timestamp_us, 2_300);
+        assert_eq!(u.formats.len(), FORMATS.len());
+        let topics: Vec<(&str, u8, usize)> = u
+            .datasets
+            .iter()
+            .map(|d| (d.name.as_str(), d.multi_id, d.len()))
+            .collect();
+        assert_eq!(topics, [("esc_status", 0, 4), ("imu", 0, 4), ("imu", 1, 1)]);
+        let esc = u.dataset("esc_status", 0).unwrap();
+        assert_eq!(esc.timestamps_us().unwrap(), &[2_000, 2_100, 2_200, 2_300]);
+        assert_eq!(esc.column("esc[1].rpm"), Some(&Column::I32(vec![1, 1001, 2001, 3001])));
+        assert_eq!(
+            esc.column("current[1]"),
+            Some(&Column::F32(vec![-0.0, -1.0, -2.0, -3.0]))
+        );
+        assert_eq!(esc.column("tag[1]"), Some(&Column::Char(vec![98; 4])));
+        assert_eq!(esc.column("armed"), Some(&Column::Bool(vec![0, 1, 0, 1])));
+        assert!(esc.column("esc[0]._padding0[2]").is_some());
+        assert!(esc.column("_padding0[0]").is_none(), "trailing padding dropped");
+        let imu1 = u.dataset("imu", 1).unwrap();
+        assert_eq!(imu1.column("temp").unwrap().get_f64(0), Some(30.5));
+        assert_eq!(imu1.column("raw[0]"), Some(&Column::I16(vec![i16::MIN])));
+        assert_eq!(u.info["sys_name"], Value::Str("slung".into()));
+        assert_eq!(u.info["ver_hw_rev"], Value::Int(7));
+        assert_eq!(
+            u.info_multiple["perf"],
+            [vec![Value::Str("part one ".into()), Value::Str("part two".into())]]
+        );
+        assert_eq!(u.initial_params["MPC_XY_VEL"], Value::F32(2.5));
+        assert_eq!(u.initial_params["SYS_AUTOSTART"], Value::Int(4001));
+        assert_eq!(
+            u.changed_params,
+            [ParamChange {
+                timestamp_us: 2_300,
+                name: "MPC_XY_VEL".into(),
+                value: Value::F32(4.0)
+            }]
+        );
+        assert_eq!(u.default_params[&0]["MPC_XY_VEL"], Value::F32(3.0));
+        assert_eq!(u.default_params[&1]["MPC_XY_VEL"], Value::F32(3.0));
+        assert_eq!(u.logged.len(), 2);
+        assert_eq!(u.logged[1].tag, Some(3));
+        assert_eq!(u.logged[1].text, "low battery");
+        assert_eq!(
+            u.dropouts,
+            [Dropout {
+                timestamp_us: 2_300,
+                duration_ms: 25
+            }]
+        );
+        assert_eq!(u.dropout_total_ms(), 25);
+        assert_eq!(u.sync_count, 1);
+        assert!(u.problems.is_empty());
+    }
+
+    #[test]
+    fn truncated_file_is_an_error_when_strict_and_a_problem_when_lenient() {
+        let log = sample_log();
+        let cut = &log[..log.len() - 4];
+        let err = UlogFile::parse(cut).unwrap_err();
+        let text = format!("{err}");
+        assert!(text.contains("byte offset 875"), "{text}");
+        let u = UlogFile::parse_lenient(cut).unwrap();
+        assert_eq!(u.problems.len(), 1);
+        assert_eq!(u.problems[0].offset(), 875);
+        assert_eq!(u.datasets.len(), 3);
+    }
+
+    #[test]
+    fn empty_and_foreign_files_are_errors() {
+        let e = UlogFile::parse(&[]).unwrap_err();
+        assert!(format!("{e}").contains("empty"), "{e}");
+        let e = UlogFile::parse_lenient(b"PNG\x89 not a log at all").unwrap_err();
+        assert!(format!("{e}").contains("bad ULog magic at byte offset 0"), "{e}");
+        let path = std::env::temp_dir().join("slung-ulog-missing-file.ulg");
+        let e = UlogFile::open(&path).unwrap_err();
+        assert!(format!("{e}").contains("slung-ulog-missing-file.ulg"), "{e}");
+    }
+
+    #[test]
+    fn records_of_unknown_ids_or_wrong_size_are_problems() {
+        let mut w = UlogWriter::new(Vec::new(), 0).unwrap();
+        w.format("imu:uint64_t timestamp;double temp;int16_t[3] raw;").unwrap();
+        w.add_logged(4, 0, "imu").unwrap();
+        w.add_logged(5, 0, "missing").unwrap();
+        w.data(4, &imu_record(10, 1.0, [0; 3])).unwrap();
+        w.data(9, &imu_record(11, 1.0, [0; 3])).unwrap();
+        w.data(4, &esc_record(12, 0)).unwrap();
+        let log = w.into_inner();
+        let u = UlogFile::parse_lenient(&log).unwrap();
+        assert_eq!(u.datasets.len(), 1);
+        assert_eq!(u.datasets[0].len(), 1);
+        let kinds: Vec<String> = u.problems.iter().map(|p| format!("{p}")).collect();
+        assert_eq!(kinds.len(), 3, "{kinds:?}");
+        assert!(kinds[0].contains("'missing'") && kinds[0].contains("unknown type"));
+        assert!(kinds[1].contains("msg_id 9"));
+        assert!(kinds[2].contains("has 37 bytes, its format 22"));
+        let strict = UlogFile::parse(&log).unwrap_err();
+        assert!(format!("{strict}").contains("byte offset"));
+    }
+
+    #[test]
+    fn reused_msg_id_replaces_the_subscription_as_pyulog_does() {
+        let mut w = UlogWriter::new(Vec::new(), 0).unwrap();
+        w.format("a:uint64_t timestamp;").unwrap();
+        w.format("b:uint64_t timestamp;float x;").unwrap();
+        w.add_logged(1, 0, "a").unwrap();
+        w.data(1, &5u64.to_le_bytes()).unwrap();
+        w.add_logged(1, 0, "b").unwrap();
+        let mut rec = 6u64.to_le_bytes().to_vec();
+        rec.extend_from_slice(&1.5f32.to_le_bytes());
+        w.data(1, &rec).unwrap();
+        let u = UlogFile::parse(&w.into_inner()).unwrap();
+        assert_eq!(u.datasets.len(), 1);
+        assert_eq!(u.datasets[0].name, "b");
+        assert_eq!(u.datasets[0].column("x"), Some(&Column::F32(vec![1.5])));
+    }
+
+    #[test]
+    fn appended_data_is_read_after_the_cut_message() {
+        let mut w = UlogWriter::new(Vec::new(), 0).unwrap();
+        w.flag_bits([0; 8], [1, 0, 0, 0, 0, 0, 0, 0], [0; 3]).unwrap();
+        w.format("t:uint64_t timestamp;").unwrap();
+        w.add_logged(0, 0, "t").unwrap();
+        w.data(0, &1u64.to_le_bytes()).unwrap();
+        let mut log = w.into_inner();
+        log.extend_from_slice(&[10, 0, b'D', 0]);
+        let at = log.len() as u64;
+        log[35..43].copy_from_slice(&at.to_le_bytes());
+        let mut w = UlogWriter::new(log, 0).unwrap();
+        w.data(0, &2u64.to_le_bytes()).unwrap();
+        let mut log = w.into_inner();
+        // The second header the writer put there is not part of the log.
+        log.drain(at as usize..at as usize + 16);
+        let u = UlogFile::parse(&log).unwrap();
+        assert!(u.has_appended_data());
+        assert_eq!(u.flags.appended_offsets[0], at);
+        assert_eq!(u.datasets[0].timestamps_us().unwrap(), &[1, 2], "{:?}", u.problems);
     }
 }
