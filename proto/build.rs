@@ -336,6 +336,11 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
         })
         .collect();
     let topics: Vec<String> = spec.topics.iter().map(|t| format!("{t:?}")).collect();
+    let formats: Vec<String> = spec
+        .topics
+        .iter()
+        .map(|t| format!("{:?}", format!("{t}:{ulog_fields}")))
+        .collect();
 
     writeln!(out, "impl crate::wire::Message for {name} {{").unwrap();
     writeln!(out, "    const TYPE_NAME: &'static str = {name:?};").unwrap();
@@ -346,6 +351,12 @@ fn emit_message(out: &mut String, spec: &MessageSpec) {
     )
     .unwrap();
     writeln!(out, "    const ULOG_FIELDS: &'static str = {ulog_fields:?};").unwrap();
+    writeln!(
+        out,
+        "    const ULOG_FORMATS: &'static [&'static str] = &[{}];",
+        formats.join(", ")
+    )
+    .unwrap();
     writeln!(out, "    const CDR_SIZE: usize = {};", cdr_size(&spec.fields)).unwrap();
     writeln!(out, "    const PACKED_SIZE: usize = {};", packed_size(&spec.fields)).unwrap();
     writeln!(
@@ -424,6 +435,21 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     )
     .unwrap();
 
+    writeln!(
+        out,
+        "    /// The ULog format definition of every topic of every type, to write before any data."
+    )
+    .unwrap();
+    let all_formats: Vec<String> = specs
+        .iter()
+        .map(|s| format!("<{} as crate::wire::Message>::ULOG_FORMATS", s.type_name))
+        .collect();
+    writeln!(
+        out,
+        "    pub const ULOG_FORMATS: &'static [&'static [&'static str]] = &[{}];",
+        all_formats.join(", ")
+    )
+    .unwrap();
     writeln!(out, "    /// The message's type name, as its `.msg` file is named.").unwrap();
     writeln!(
         out,
@@ -432,6 +458,13 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     .unwrap();
     for spec in specs {
         writeln!(out, "            Self::{0}(_) => {0:?},", spec.type_name).unwrap();
+    }
+    writeln!(out, "        }}\n    }}").unwrap();
+
+    writeln!(out, "    /// The message's default topic.").unwrap();
+    writeln!(out, "    pub fn topic(&self) -> &'static str {{\n        match self {{").unwrap();
+    for spec in specs {
+        writeln!(out, "            Self::{}(_) => {:?},", spec.type_name, spec.topics[0]).unwrap();
     }
     writeln!(out, "        }}\n    }}").unwrap();
 

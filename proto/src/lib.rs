@@ -13,6 +13,7 @@
 #[cfg(any(feature = "std", test))]
 extern crate std;
 
+pub mod flight_log;
 pub mod mavlink_map;
 pub mod wire;
 pub mod xrce_serial;

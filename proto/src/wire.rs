@@ -216,6 +216,8 @@ pub trait Message: Sized + Copy + Default {
     const TOPICS: &'static [&'static str];
     /// The ULog format body: `uint64_t timestamp;float[3] position;...`.
     const ULOG_FIELDS: &'static str;
+    /// The ULog format definition per topic, in the order of `TOPICS`: `vehicle_odometry:uint64_t ...`.
+    const ULOG_FORMATS: &'static [&'static str];
     /// Bytes of the XCDR1 payload.
     const CDR_SIZE: usize;
     /// Bytes of the packed ULog record.

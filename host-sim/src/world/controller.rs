@@ -188,7 +188,7 @@ fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
 }
 
 /// PX4 ControlMath::bodyzToAttitude: the attitude whose body z is `body_z` with the given yaw.
-fn bodyz_to_attitude(body_z: &V3, yaw: f64) -> UnitQuaternion<f64> {
+pub(crate) fn bodyz_to_attitude(body_z: &V3, yaw: f64) -> UnitQuaternion<f64> {
     let y_c = V3::new(-yaw.sin(), yaw.cos(), 0.0);
     let mut body_x = y_c.cross(body_z);
     if body_z.z < 0.0 {
@@ -243,10 +243,14 @@ impl Controller {
         *self = Self::new(p, self.dt_s);
     }
 
-    /// Presets the vertical integrator so that `thrust` (normalised) is produced at rest.
-    pub fn preset_hover_thrust(&mut self, thrust: f64) {
+    /// Presets the velocity integrators so that, at rest on its setpoint, the cascade asks for the
+    /// thrust vector `thrust_ned` (normalised, NED; e.g. (0, 0, -0.6) to hover). At rest the cascade
+    /// gives thr = (h / g)(acc - g z), so the integrators must hold acc = (g / h) thr + g z.
+    pub fn preset_thrust(&mut self, thrust_ned: &V3) {
+        let g = 9.80665;
         let h = self.p.mpc_thr_hover;
-        self.vel_int.z = (h - thrust) * 9.80665 / h;
+        self.vel_int = thrust_ned * (g / h) + V3::new(0.0, 0.0, g);
+        self.thr_sp = *thrust_ned;
     }
 
     /// The last thrust vector setpoint (NED, normalised).

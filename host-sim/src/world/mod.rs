@@ -174,20 +174,31 @@ impl World {
                 }
             }
             Start::Hover => {
+                // In equilibrium: each drone carries its share of the load along its cable, tilted
+                // against the cable's pull, with the integrators holding that thrust.
                 self.load.pos_ned_m = V3::new(0.0, 0.0, -self.cfg.hover_height_m);
                 let total = self.cfg.drone.max_rotor_thrust_n() * 4.0 * self.cfg.thrust_scale;
                 for i in 0..n {
                     let (off, yaw) = self.formation_offset(i);
+                    let attach_load = self.load.pos_ned_m + self.cfg.load.attachment_frd(i, n);
                     let b = &mut self.drones[i];
                     b.pos_ned_m = self.load.pos_ned_m + off;
-                    b.att = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
-                    let need = (b.mass_kg + self.load.mass_kg / n as f64) * g / total;
+                    let to_load = attach_load - (b.pos_ned_m + V3::from(self.cfg.drone_attach_frd_m));
+                    let dir = to_load.normalize();
+                    let cable = if dir.z > 1e-3 {
+                        dir * (self.load.mass_kg * g / n as f64 / dir.z)
+                    } else {
+                        V3::zeros()
+                    };
+                    let thrust = -(V3::new(0.0, 0.0, b.mass_kg * g) + cable);
+                    let thrust_n = thrust / total;
+                    b.att = controller::bodyz_to_attitude(&(-thrust_n.normalize()), yaw);
                     let u = &mut self.units[i];
                     u.armed = true;
                     u.landed = false;
                     u.setpoint = TrajectorySetpoint::position_yaw([b.pos_ned_m.x, b.pos_ned_m.y, b.pos_ned_m.z], yaw);
-                    u.propulsion.set_steady(need);
-                    u.controller.preset_hover_thrust(need);
+                    u.propulsion.set_steady(thrust_n.norm());
+                    u.controller.preset_thrust(&thrust_n);
                 }
             }
         }
