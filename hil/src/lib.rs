@@ -1,3 +1,4 @@
 //! hil: closes the loop between the firmware core, the emulated autopilots and logs.
 
 pub mod logs;
+pub mod replay;

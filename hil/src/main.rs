@@ -59,12 +59,48 @@ enum Command {
     },
 }
 
+fn replay(log: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    use std::io::Write;
+    let summary = slung_hil::replay::summarize(log)?;
+    let mut out = std::io::stdout().lock();
+    if json {
+        writeln!(out, "{}", serde_json::to_string(&summary)?)?;
+    } else {
+        writeln!(
+            out,
+            "{}: {} log, {:.1} s",
+            log.display(),
+            summary.format,
+            summary.duration_s
+        )?;
+        for topic in &summary.topics {
+            writeln!(out, "  {:<40} {:>3} {:>8}", topic.name, topic.multi_id, topic.count)?;
+        }
+    }
+    Ok(())
+}
+
+/// A reader that closed the pipe (`| head`) is not an error.
+fn broken_pipe(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<std::io::Error>()
+        .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let (name, issue) = match cli.command {
+        Command::Replay { log, json } => {
+            return match replay(&log, json) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("slung-hil replay: {e}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
         Command::Demo { .. } => ("demo", 7),
         Command::Fly { .. } => ("fly", 9),
-        Command::Replay { .. } => ("replay", 8),
         Command::Bridge { .. } => ("bridge", 7),
         Command::Diagnose { .. } => ("diagnose", 9),
     };

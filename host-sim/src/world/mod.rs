@@ -40,6 +40,18 @@
 //! tensions; velocities are recovered from the corrected motion; elastic segments are damped
 //! implicitly; sensors sample. No allocation happens per step, and the only randomness comes from
 //! one seeded generator, so a run is a function of its configuration and inputs.
+//!
+//! # Known limits
+//!
+//! - `taut` and `elastic` cables linearise at the start of the step (SHAKE): the undamped system
+//!   keeps its energy (test: < 0.1 % over 60 s). `chain` re-linearises at every iterate, which is
+//!   unconditionally stable for light nodes but adds a little numerical damping.
+//! - Chain nodes must weigh at least [`config::MIN_CHAIN_NODE_KG`]; lighter ones do not converge
+//!   under a kilogram-class load, and [`WorldConfig::check`] rejects them.
+//! - Re-tensioning an inextensible cable is an inelastic impact (as it is for a real rope with no
+//!   stretch); use `elastic` or a stiffness effect for a springy snap.
+//! - The controller sees the true state (PX4 flies on its EKF output; sensor latency and noise
+//!   apply to the odometry the world reports, not to the cascade).
 
 pub mod air;
 pub mod bench;
