@@ -15,7 +15,7 @@ use slung_firmware::{Core, GroundCommand, Inputs, Phase};
 /// A fleet flown into its mission; returns drone 1's core and a tick of its inputs.
 fn in_mission(drones: u8) -> (Core, Inputs, u64) {
     let mut f = Fleet::new(drones);
-    assert!(f.to_hover(), "the fleet reaches Hover");
+    assert!(f.fly_to_hover(), "the fleet reaches Hover");
     f.command_all(GroundCommand::Mission);
     assert!(f.run_until(Phase::Mission, 1.0));
     f.run(1.0);

@@ -478,8 +478,10 @@ mod tests {
         let mut c = CoreConfig::default();
         c.offboard.setpoint_rate_hz = 5.0;
         assert_eq!(c.validate().map_err(|e| e.key), Err("offboard.setpoint_rate_hz"));
-        let mut c = CoreConfig::default();
-        c.drone_id = 4;
+        let c = CoreConfig {
+            drone_id: 4,
+            ..CoreConfig::default()
+        };
         assert_eq!(c.validate().map_err(|e| e.key), Err("drone_id"));
         let mut c = CoreConfig::default();
         c.formation.cable_length_m = 1.0;

@@ -8,7 +8,7 @@ use slung_firmware::{GroundCommand, Phase};
 #[test]
 fn three_drones_fly_the_whole_mission_in_phase_order() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover(), "phases: {:?}", f.phases[0]);
+    assert!(f.fly_to_hover(), "phases: {:?}", f.phases[0]);
     f.command_all(GroundCommand::Mission);
     assert!(f.run_until(Phase::Mission, 1.0));
     assert!(f.run_until(Phase::Hover, 30.0), "trajectory done");
@@ -37,7 +37,7 @@ fn three_drones_fly_the_whole_mission_in_phase_order() {
 #[test]
 fn formation_holds_its_shape_around_a_shared_load_reference_in_the_mission() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.command_all(GroundCommand::Mission);
     let mut worst_ref = 0.0f32;
     for _ in 0..800 {
@@ -75,7 +75,7 @@ fn formation_holds_its_shape_around_a_shared_load_reference_in_the_mission() {
 #[test]
 fn eight_drones_reach_hover() {
     let mut f = Fleet::new(8);
-    assert!(f.to_hover(), "phases: {:?}", f.phases[7]);
+    assert!(f.fly_to_hover(), "phases: {:?}", f.phases[7]);
 }
 
 #[test]
@@ -83,7 +83,7 @@ fn arming_refused_then_accepted_still_takes_off_together() {
     let mut f = Fleet::new(3);
     f.px4[1].deny_arms = 2;
     f.px4[2].drop_acks = 3;
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
 }
 
 #[test]
@@ -102,7 +102,7 @@ fn nobody_takes_off_until_every_drone_is_armed_and_offboard() {
 #[test]
 fn lost_peer_holds_the_others_then_lowers_and_lands_them() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.mute[2] = true;
     f.run(1.0);
     for c in &f.cores[..2] {
@@ -129,7 +129,7 @@ fn lost_peer_holds_the_others_then_lowers_and_lands_them() {
 #[test]
 fn rc_takeover_holds_everyone_and_resume_continues() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.px4[1].nav_state = VehicleStatus::NAVIGATION_STATE_POSCTL;
     f.run(0.5);
     assert_eq!(f.cores[1].phase_machine().reason(), FlightPhase::REASON_RC_OVERRIDE);
@@ -147,7 +147,7 @@ fn rc_takeover_holds_everyone_and_resume_continues() {
 #[test]
 fn autopilot_reboot_in_flight_holds_the_formation() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.px4[0].reboot();
     f.run(0.3);
     assert_eq!(
@@ -160,7 +160,7 @@ fn autopilot_reboot_in_flight_holds_the_formation() {
 #[test]
 fn autopilot_link_loss_holds_the_formation() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.px4[2].silent = true;
     f.run(1.2);
     assert_eq!(
@@ -173,7 +173,7 @@ fn autopilot_link_loss_holds_the_formation() {
 #[test]
 fn kill_from_one_drone_terminates_all() {
     let mut f = Fleet::new(3);
-    assert!(f.to_hover());
+    assert!(f.fly_to_hover());
     f.kill_switch[0] = true;
     f.run(0.5);
     assert!(f.cores.iter().all(|c| c.phase() == Phase::Kill));

@@ -89,7 +89,7 @@ fn operator(f: &mut Fleet, flown: &mut bool) {
             *flown = true;
         }
         if let Some(c) = c
-            && f.now_us % 1_000_000 == 0
+            && f.now_us.is_multiple_of(1_000_000)
         {
             let _ = f.ground[i].push(c);
         }
@@ -132,7 +132,7 @@ fn run(scenario: &[(u16, Action)], mut also: impl FnMut(&Fleet)) -> Result<Fleet
         for _ in 0..*wait {
             each_tick(&mut f, &mut failure);
             t += 1;
-            if t % 50 == 0 {
+            if t.is_multiple_of(50) {
                 old = f.statuses;
             }
         }

@@ -55,3 +55,15 @@ fn lift_raises_the_load_by_about_a_metre() {
     let rise = lift[0].load_truth.pos_ned_m.z - lift[lift.len() - 1].load_truth.pos_ned_m.z;
     assert!((0.7..1.3).contains(&rise), "load rose {rise} m during the lift");
 }
+
+#[test]
+fn quasi_static_error_matches_the_figures_format_md_gives() {
+    // FORMAT.md: "The quasi-static estimate is 252-381 mm RMS from the truth" over LINEAR_SHM.
+    let real_a = musls::read(&data("real_2025_07_30_01_19_58.txt")).expect("reads");
+    let real_b = musls::read(&data("real_2025_07_30_20_44_05.txt")).expect("reads");
+    let a = real_a.quasi_static_rms_m(StageName::LinearShm).expect("has LINEAR_SHM");
+    let b = real_b.quasi_static_rms_m(StageName::LinearShm).expect("has LINEAR_SHM");
+    assert!((a - 0.381).abs() < 0.0005, "{a}");
+    assert!((b - 0.252).abs() < 0.0005, "{b}");
+    assert_eq!(real_a.quasi_static_rms_m(StageName::Circle), None);
+}

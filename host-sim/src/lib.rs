@@ -4,3 +4,5 @@
 //! `taut` / `elastic` / `chain` cables, air, ground and sensors, at a fixed step. Start at
 //! [`world::World`].
 pub mod world;
+pub mod px4;
+pub mod serve;

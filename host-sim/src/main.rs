@@ -29,6 +29,14 @@ enum Command {
         world: Option<PathBuf>,
         #[arg(long)]
         lockstep: bool,
+        /// MAVLink 2 signing key (64 hex digits): then only signed messages are accepted.
+        #[arg(long, value_name = "HEX")]
+        signing_key: Option<String>,
+    },
+    /// Benchmark the emulated autopilots: CPU for 8 vehicles in real time, lockstep speed for 3.
+    ServeBench {
+        #[arg(long)]
+        json: bool,
     },
     /// Benchmark the physics world.
     Bench {
@@ -39,12 +47,62 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let (name, issue) = match cli.command {
-        Command::Serve { .. } => ("serve", 4),
-        Command::Bench { json } => return bench(json),
+    match cli.command {
+        Command::Serve {
+            drones,
+            pty_dir,
+            udp,
+            world,
+            lockstep,
+            signing_key,
+        } => {
+            let opts = slung_host_sim::serve::ServeOptions {
+                drones,
+                pty_dir,
+                udp,
+                world,
+                lockstep,
+                signing_key,
+            };
+            match slung_host_sim::serve::serve(&opts) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("slung-sim serve: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::ServeBench { json } => serve_bench(json),
+        Command::Bench { json } => bench(json),
+    }
+}
+
+/// `slung-sim serve-bench [--json]`: `{"cases":[{"name","drones","lockstep","sim_s","wall_s","cpu_s",
+/// "cpu_fraction","realtime_factor"}]}`.
+fn serve_bench(json: bool) -> ExitCode {
+    use slung_host_sim::serve::{bench_lockstep, bench_realtime};
+    let cases = match (bench_realtime(8, 10.0), bench_lockstep(3, 60.0)) {
+        (Ok(a), Ok(b)) => vec![a, b],
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("slung-sim serve-bench: {e:#}");
+            return ExitCode::FAILURE;
+        }
     };
-    eprintln!("slung-sim {name}: not built yet (issue {issue})");
-    ExitCode::FAILURE
+    if json {
+        println!("{}", serde_json::json!({ "cases": cases }));
+    } else {
+        for c in &cases {
+            println!(
+                "{:<26} sim {:>6.1} s  wall {:>7.3} s  cpu {:>5.1} % of a core  {:>7.1}x real time",
+                c.name,
+                c.sim_s,
+                c.wall_s,
+                100.0 * c.cpu_fraction,
+                c.realtime_factor
+            );
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 /// `slung-sim bench [--json]`: DESIGN.md §6, `{"cases":[{"name","cable","links","drones","dt_s",

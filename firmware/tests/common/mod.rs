@@ -159,8 +159,8 @@ impl FakePx4 {
             let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let step = (3.0 * dt).min(n);
             if n > 1e-9 {
-                for k in 0..3 {
-                    self.position[k] += d[k] / n * step;
+                for (p, d) in self.position.iter_mut().zip(d) {
+                    *p += d / n * step;
                 }
             }
         }
@@ -302,6 +302,8 @@ impl Fleet {
     }
 
     /// One lockstep tick of every drone; `check` sees each drone's step.
+    // Drone i's core, autopilot, statuses and phases live in parallel arrays.
+    #[allow(clippy::needless_range_loop)]
     pub fn tick_with(&mut self, mut check: impl FnMut(usize, &Core, &Outputs, Phase)) {
         self.now_us += TICK_US;
         let mut new_status = [None; MAX];
@@ -310,9 +312,7 @@ impl Fleet {
             let before = self.cores[i].phase();
             let now = self.now_us;
             let out = self.cores[i].step(now, &inputs);
-            if let Some(s) = out.peer_status {
-                new_status[i] = Some(s);
-            }
+            new_status[i] = out.peer_status;
             self.px4[i].receive(out);
             let core = &self.cores[i];
             check(i, core, core.outputs(), before);
@@ -320,9 +320,9 @@ impl Fleet {
                 let _ = self.phases[i].push(core.phase());
             }
         }
-        for i in 0..self.n() {
-            if new_status[i].is_some() {
-                self.statuses[i] = new_status[i];
+        for (s, new) in self.statuses.iter_mut().zip(new_status) {
+            if new.is_some() {
+                *s = new;
             }
         }
     }
@@ -349,7 +349,7 @@ impl Fleet {
     }
 
     /// Start, and fly up to Hover.
-    pub fn to_hover(&mut self) -> bool {
+    pub fn fly_to_hover(&mut self) -> bool {
         self.run(0.5);
         self.command_all(GroundCommand::Start);
         self.run_until(Phase::Hover, 60.0)

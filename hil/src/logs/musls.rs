@@ -103,6 +103,16 @@ impl MuslsLog {
         }
     }
 
+    /// RMS distance (m) between the motion-capture load position and the quasi-static estimate
+    /// over the stages with this name; `None` if the log has none.
+    pub fn quasi_static_rms_m(&self, stage: StageName) -> Option<f64> {
+        let (sum, n) = self
+            .in_stage(stage)
+            .map(|s| (s.load_truth.pos_ned_m - s.load_quasi_static.pos_ned_m).norm_squared())
+            .fold((0.0, 0usize), |(sum, n), e| (sum + e, n + 1));
+        (n > 0).then(|| (sum / n as f64).sqrt())
+    }
+
     /// Samples of the stages with this name.
     pub fn in_stage(&self, name: StageName) -> impl Iterator<Item = &Sample> {
         self.samples

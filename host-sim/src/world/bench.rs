@@ -90,9 +90,9 @@ pub fn run_case(spec: &CaseSpec) -> anyhow::Result<BenchCase> {
         .map(|i| (world.drone(i).pos_ned_m, world.drone_yaw_rad(i)))
         .collect();
     let t0 = Instant::now();
-    let mut t = 0.0;
-    while t < sim_s {
-        t += 0.01;
+    let ticks = (sim_s / 0.01).round() as u64;
+    for tick in 1..=ticks {
+        let t = tick as f64 * 0.01;
         // 0.2 m/s north, 10 ms setpoint period like an offboard stream.
         let dx = 0.2 * t;
         for (i, (p, yaw)) in start.iter().enumerate() {

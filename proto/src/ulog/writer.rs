@@ -29,6 +29,12 @@ impl<S: ByteSink + ?Sized> ByteSink for &mut S {
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct SinkFull;
 
+impl fmt::Display for SinkFull {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("the sink is full")
+    }
+}
+
 impl<const N: usize> ByteSink for heapless::Vec<u8, N> {
     type Error = SinkFull;
     fn write_all(&mut self, bytes: &[u8]) -> Result<(), SinkFull> {
@@ -276,5 +282,48 @@ fn scalar_bytes(value: InfoValue<'_>, out: &mut [u8; 8]) -> (&'static str, usize
         InfoValue::Bool(v) => ("bool", put(out, [u8::from(v)])),
         InfoValue::Char(v) => ("char", put(out, [v])),
         InfoValue::Chars(_) | InfoValue::Raw { .. } => ("", 0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_and_messages_have_the_documented_bytes() {
+        let mut w = UlogWriter::new(heapless::Vec::<u8, 64>::new(), 0x0102).unwrap();
+        w.dropout(300).unwrap();
+        w.parameter("A", InfoValue::I32(-1)).unwrap();
+        assert_eq!(w.bytes_written(), 16 + 5 + 3 + 1 + 9 + 4);
+        let bytes = w.into_inner();
+        assert_eq!(&bytes[..8], b"ULog\x01\x12\x35\x01");
+        assert_eq!(&bytes[8..16], &0x0102u64.to_le_bytes());
+        assert_eq!(&bytes[16..21], &[2, 0, b'O', 44, 1]);
+        assert_eq!(&bytes[21..24], &[14, 0, b'P']);
+        assert_eq!(&bytes[24..34], b"\x09int32_t A");
+        assert_eq!(&bytes[34..], &[0xff; 4]);
+    }
+
+    #[test]
+    fn oversized_payloads_long_keys_and_full_sinks_are_errors() {
+        let mut w = UlogWriter::new(std::vec::Vec::new(), 0).unwrap();
+        let big = [0u8; 65534];
+        assert_eq!(
+            w.data(1, &big),
+            Err(WriteError::TooLong {
+                msg_type: b'D',
+                len: 65536
+            })
+        );
+        let key = "k".repeat(250);
+        assert_eq!(
+            w.info(&key, InfoValue::U8(1)),
+            Err(WriteError::BadKey { msg_type: b'I' })
+        );
+        assert_eq!(w.bytes_written(), 16, "nothing written by a refused message");
+        let mut small = UlogWriter::new(heapless::Vec::<u8, 20>::new(), 0).unwrap();
+        assert_eq!(small.sync(), Err(WriteError::Sink(SinkFull)));
+        let text = std::format!("{}", WriteError::<SinkFull>::BadKey { msg_type: b'I' });
+        assert!(text.contains("'I'"), "{text}");
     }
 }

@@ -1,0 +1,384 @@
+//! `slung-sim serve` (DESIGN.md §6) and `slung-sim serve-bench`.
+//!
+//! `serve` builds one world with N drones, gives each an emulated PX4 autopilot (system id i,
+//! component 1) on a pseudo-terminal (`--pty-dir DIR`, with the symlink `DIR/vehicle<i>`) or on
+//! UDP (`--udp PORT`: vehicle i sends to 127.0.0.1:PORT+i-1 and answers whoever replies), prints
+//! `{"vehicle":i,"sysid":i,"link":".."}` per vehicle and serves until SIGINT or SIGTERM.
+//!
+//! # Control lines on stdin
+//!
+//! One command per line; each answer is one line on stdout (after the vehicle lines).
+//! - `step SECONDS` (lockstep only): advance simulated time, answer `ok TIME_US`.
+//! - `time`: answer `time TIME_US`.
+//! - `rc I posctl` / `rc I offboard`: the pilot of vehicle I flips the RC mode switch out of
+//!   OFFBOARD into POSCTL, or back; answer `ok changed` or `ok unchanged` (e.g. no setpoint stream).
+//! - `quit`: stop.
+//!
+//! In real time the world follows the wall clock and stdin is optional (end of input is ignored).
+//! With `--lockstep`, time stands still between `step` lines and end of input stops the server.
+
+use std::io::{BufRead, Write};
+use std::net::{Ipv4Addr, SocketAddr};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+
+use crate::px4::frame::parse_signing_key;
+use crate::px4::{Fleet, Link, PtyLink, RcSwitch, TICK_US, UdpLink, memory_pair};
+use crate::world::{Scenario, World, WorldConfig};
+
+/// What `slung-sim serve` was asked for.
+#[derive(Debug, Clone, Default)]
+pub struct ServeOptions {
+    pub drones: u8,
+    pub pty_dir: Option<PathBuf>,
+    pub udp: Option<u16>,
+    pub world: Option<PathBuf>,
+    pub lockstep: bool,
+    /// 64 hex digits; with it every vehicle signs and accepts only signed messages.
+    pub signing_key: Option<String>,
+}
+
+/// The world `--world FILE` describes (or the default one) with `drones` drones.
+pub fn world_config(file: Option<&Path>, drones: u8) -> anyhow::Result<WorldConfig> {
+    let mut cfg = match file {
+        Some(path) => {
+            let scenario = Scenario::from_file(path).with_context(|| format!("--world {}", path.display()))?;
+            WorldConfig::from_scenario(&scenario)
+        }
+        None => WorldConfig::default(),
+    };
+    if drones == 0 {
+        bail!("--drones: need at least one vehicle");
+    }
+    cfg.drones = usize::from(drones);
+    Ok(cfg)
+}
+
+/// Runs `slung-sim serve` until a signal, `quit`, or (lockstep) the end of stdin.
+pub fn serve(opts: &ServeOptions) -> anyhow::Result<()> {
+    let cfg = world_config(opts.world.as_deref(), opts.drones)?;
+    let world = World::new(cfg).context("building the world")?;
+    let key = opts.signing_key.as_deref().map(parse_signing_key).transpose().map_err(anyhow::Error::msg)?;
+    let mut links: Vec<Box<dyn Link>> = Vec::new();
+    let mut symlinks = Vec::new();
+    for i in 1..=opts.drones {
+        match (opts.udp, &opts.pty_dir) {
+            (Some(port), _) => {
+                let remote_port = port
+                    .checked_add(u16::from(i) - 1)
+                    .with_context(|| format!("--udp {port}: port for vehicle {i} is past 65535"))?;
+                let link = UdpLink::open(SocketAddr::from((Ipv4Addr::LOCALHOST, remote_port)))
+                    .with_context(|| format!("UDP socket for vehicle {i}"))?;
+                links.push(Box::new(link));
+            }
+            (None, Some(dir)) => {
+                let link = PtyLink::open().with_context(|| format!("pseudo-terminal for vehicle {i}"))?;
+                std::fs::create_dir_all(dir).with_context(|| format!("--pty-dir {}", dir.display()))?;
+                let path = dir.join(format!("vehicle{i}"));
+                let _ = std::fs::remove_file(&path);
+                std::os::unix::fs::symlink(link.slave_path(), &path)
+                    .with_context(|| format!("symlink {}", path.display()))?;
+                symlinks.push(path);
+                links.push(Box::new(link));
+            }
+            (None, None) => bail!("give --pty-dir DIR or --udp PORT"),
+        }
+    }
+    let mut fleet = Fleet::new(world, links)?;
+    for i in 1..=opts.drones {
+        if let Some(v) = fleet.vehicle_mut(i) {
+            v.set_signing_key(key);
+        }
+    }
+    let mut out = std::io::stdout().lock();
+    for i in 1..=opts.drones {
+        let link = fleet.link(i).map(|l| l.describe()).unwrap_or_default();
+        writeln!(out, "{}", serde_json::json!({"vehicle": i, "sysid": i, "link": link}))?;
+    }
+    out.flush()?;
+    drop(out);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
+    }
+    let lines = spawn_stdin_reader();
+    let result = if opts.lockstep {
+        run_lockstep(&mut fleet, &lines, &stop)
+    } else {
+        run_realtime(&mut fleet, &lines, &stop)
+    };
+    for path in symlinks {
+        let _ = std::fs::remove_file(path);
+    }
+    result
+}
+
+fn spawn_stdin_reader() -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::stdin().lock().lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+enum Control {
+    Continue,
+    Quit,
+}
+
+fn control(fleet: &mut Fleet, line: &str, lockstep: bool) -> anyhow::Result<Control> {
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let answer = match words.as_slice() {
+        [] => return Ok(Control::Continue),
+        ["quit"] => return Ok(Control::Quit),
+        ["time"] => format!("time {}", fleet.time_us()),
+        ["step", s] if lockstep => match s.parse::<f64>() {
+            Ok(seconds) if seconds.is_finite() && seconds >= 0.0 => {
+                fleet.run_for(seconds);
+                format!("ok {}", fleet.time_us())
+            }
+            _ => format!("error step: bad seconds {s:?}"),
+        },
+        ["step", _] => "error step: only with --lockstep".to_string(),
+        ["rc", i, to] => {
+            let switch = match *to {
+                "posctl" => Some(RcSwitch::Position),
+                "offboard" => Some(RcSwitch::Offboard),
+                _ => None,
+            };
+            match (i.parse::<u8>().ok().filter(|i| fleet.vehicle(*i).is_some()), switch) {
+                (Some(i), Some(switch)) => {
+                    let changed = fleet.rc_switch(i, switch);
+                    format!("ok {}", if changed { "changed" } else { "unchanged" })
+                }
+                (None, _) => format!("error rc: no vehicle {i:?}"),
+                (_, None) => format!("error rc: switch position {to:?} is not posctl or offboard"),
+            }
+        }
+        _ => format!("error unknown command {line:?}"),
+    };
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{answer}")?;
+    out.flush()?;
+    Ok(Control::Continue)
+}
+
+fn run_lockstep(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &AtomicBool) -> anyhow::Result<()> {
+    while !stop.load(Ordering::Relaxed) {
+        match lines.recv_timeout(Duration::from_millis(50)) {
+            Ok(line) => {
+                if let Control::Quit = control(fleet, &line, true)? {
+                    break;
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+    }
+    Ok(())
+}
+
+/// Ticks the fleet so simulated time follows the wall clock; sleeps between ticks.
+fn run_realtime(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &AtomicBool) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let t0 = fleet.time_us();
+    while !stop.load(Ordering::Relaxed) {
+        while let Ok(line) = lines.try_recv() {
+            if let Control::Quit = control(fleet, &line, false)? {
+                return Ok(());
+            }
+        }
+        realtime_ticks(fleet, start, t0);
+        std::thread::sleep(Duration::from_micros(TICK_US / 2));
+    }
+    Ok(())
+}
+
+/// Runs the ticks that are due by the wall clock. After a stall (e.g. the process was stopped)
+/// it catches up at most half a second, so the world never races.
+fn realtime_ticks(fleet: &mut Fleet, start: Instant, t0_us: u64) {
+    let wall_us = t0_us + start.elapsed().as_micros() as u64;
+    let mut ticks = 0;
+    while fleet.time_us() + TICK_US <= wall_us && ticks < 500_000 / TICK_US {
+        fleet.tick();
+        ticks += 1;
+    }
+}
+
+/// One `serve-bench` result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ServeBenchCase {
+    pub name: String,
+    pub drones: usize,
+    pub lockstep: bool,
+    pub sim_s: f64,
+    pub wall_s: f64,
+    pub cpu_s: f64,
+    /// CPU time over wall time: 0.1 is 10 % of one core.
+    pub cpu_fraction: f64,
+    pub realtime_factor: f64,
+}
+
+fn cpu_time_s() -> f64 {
+    use nix::sys::resource::{UsageWho, getrusage};
+    match getrusage(UsageWho::RUSAGE_SELF) {
+        Ok(u) => {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        }
+        Err(_) => f64::NAN,
+    }
+}
+
+/// Each vehicle's client: streams position setpoints at 20 Hz and a heartbeat at 1 Hz, and
+/// reads (discards) everything the autopilot sends.
+struct BenchClients {
+    peers: Vec<crate::px4::MemoryPeer>,
+    encoder: crate::px4::frame::Encoder,
+    next_us: u64,
+    sent: u64,
+}
+
+impl BenchClients {
+    fn pump(&mut self, now_us: u64) {
+        use mavlink::dialects::common::{
+            HEARTBEAT_DATA, MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+        };
+        for p in &self.peers {
+            p.discard();
+        }
+        if now_us < self.next_us {
+            return;
+        }
+        self.next_us = now_us + 50_000;
+        for (i, p) in self.peers.iter().enumerate() {
+            let mut bytes = Vec::new();
+            if self.sent % 20 == 0 {
+                self.encoder.push(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), None, &mut bytes);
+            }
+            let sp = SET_POSITION_TARGET_LOCAL_NED_DATA {
+                z: -1.0,
+                type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+                target_system: (i + 1) as u8,
+                target_component: 1,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+            };
+            self.encoder.push(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp), None, &mut bytes);
+            p.write(&bytes);
+        }
+        self.sent += 1;
+    }
+}
+
+fn bench_fleet(drones: u8) -> anyhow::Result<(Fleet, BenchClients)> {
+    let world = World::new(world_config(None, drones)?).context("building the bench world")?;
+    let mut links: Vec<Box<dyn Link>> = Vec::new();
+    let mut peers = Vec::new();
+    for _ in 0..drones {
+        let (link, peer) = memory_pair();
+        links.push(Box::new(link));
+        peers.push(peer);
+    }
+    let clients = BenchClients {
+        peers,
+        encoder: crate::px4::frame::Encoder::new(255, 190),
+        next_us: 0,
+        sent: 0,
+    };
+    Ok((Fleet::new(world, links)?, clients))
+}
+
+/// Real time: `drones` vehicles served for `wall_s` seconds, CPU time measured.
+pub fn bench_realtime(drones: u8, wall_s: f64) -> anyhow::Result<ServeBenchCase> {
+    let (mut fleet, mut clients) = bench_fleet(drones)?;
+    let cpu0 = cpu_time_s();
+    let start = Instant::now();
+    let t0 = fleet.time_us();
+    while start.elapsed().as_secs_f64() < wall_s {
+        realtime_ticks(&mut fleet, start, t0);
+        clients.pump(fleet.time_us());
+        std::thread::sleep(Duration::from_micros(TICK_US / 2));
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let cpu = cpu_time_s() - cpu0;
+    let sim = (fleet.time_us() - t0) as f64 * 1e-6;
+    Ok(ServeBenchCase {
+        name: format!("{drones} vehicles, real time"),
+        drones: usize::from(drones),
+        lockstep: false,
+        sim_s: sim,
+        wall_s: wall,
+        cpu_s: cpu,
+        cpu_fraction: cpu / wall,
+        realtime_factor: sim / wall,
+    })
+}
+
+/// Lockstep: `drones` vehicles, `sim_s` simulated seconds as fast as one core runs them.
+pub fn bench_lockstep(drones: u8, sim_s: f64) -> anyhow::Result<ServeBenchCase> {
+    let (mut fleet, mut clients) = bench_fleet(drones)?;
+    let cpu0 = cpu_time_s();
+    let start = Instant::now();
+    let t0 = fleet.time_us();
+    let end = t0 + (sim_s * 1e6) as u64;
+    while fleet.time_us() < end {
+        clients.pump(fleet.time_us());
+        fleet.tick();
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let cpu = cpu_time_s() - cpu0;
+    Ok(ServeBenchCase {
+        name: format!("{drones} vehicles, lockstep"),
+        drones: usize::from(drones),
+        lockstep: true,
+        sim_s,
+        wall_s: wall,
+        cpu_s: cpu,
+        cpu_fraction: cpu / wall,
+        realtime_factor: sim_s / wall,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_world_file_names_the_file() {
+        let dir = std::env::temp_dir().join(format!("slung-serve-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, "[world]\ncable = \"rope\"\n").unwrap();
+        let err = format!("{:#}", world_config(Some(&path), 1).unwrap_err());
+        assert!(err.contains("bad.toml"), "{err}");
+        let missing = format!("{:#}", world_config(Some(&dir.join("none.toml")), 1).unwrap_err());
+        assert!(missing.contains("none.toml"), "{missing}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn control_lines_step_time_and_flip_the_rc_switch() {
+        let (mut fleet, _clients) = bench_fleet(1).unwrap();
+        assert!(matches!(control(&mut fleet, "step 0.1", true).unwrap(), Control::Continue));
+        assert_eq!(fleet.time_us(), 100_000);
+        // Without an offboard stream the switch back to OFFBOARD changes nothing.
+        control(&mut fleet, "rc 1 offboard", true).unwrap();
+        assert_ne!(
+            fleet.vehicle(1).unwrap().commander.nav_state(),
+            slung_proto::msg::VehicleStatus::NAVIGATION_STATE_OFFBOARD
+        );
+        assert!(matches!(control(&mut fleet, "quit", true).unwrap(), Control::Quit));
+    }
+}
