@@ -14,7 +14,12 @@ use slung_firmware::{Core, GroundCommand, Inputs, Phase};
 
 /// A fleet flown into its mission; returns drone 1's core and a tick of its inputs.
 fn in_mission(drones: u8) -> (Core, Inputs, u64) {
-    let mut f = Fleet::new(drones);
+    // A circle that never ends: criterion runs millions of 10 ms ticks.
+    let mut f = Fleet::with(drones, |n, id| {
+        let mut c = common::config(n, id);
+        c.trajectory.duration_s = 1e9;
+        c
+    });
     assert!(f.fly_to_hover(), "the fleet reaches Hover");
     f.command_all(GroundCommand::Mission);
     assert!(f.run_until(Phase::Mission, 1.0));

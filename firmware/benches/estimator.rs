@@ -6,12 +6,11 @@ use std::hint::black_box;
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use slung_firmware::estimator::{
-    CableSample, DroneMotion, DroneSetup, Estimator, EstimatorConfig, ImuSample, LoadModel,
-    MAX_DRONES, MarkerObservation, PredictInput, ProcessNoise,
+    CableSample, DroneMotion, DroneSetup, Estimator, EstimatorConfig, ImuSample, LoadModel, MAX_DRONES,
+    MarkerObservation, PredictInput, ProcessNoise,
 };
 use slung_firmware::vision::{
-    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise,
-    marker_corners,
+    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, marker_corners,
 };
 
 const DT_US: u64 = 5_000;
@@ -37,16 +36,8 @@ fn camera() -> Camera {
 fn config() -> EstimatorConfig {
     let setup = |i: usize| DroneSetup {
         camera: camera(),
-        formation_pos_load_frd_m: Vector3::new(
-            0.6 * azimuth(i).cos(),
-            0.6 * azimuth(i).sin(),
-            -0.966,
-        ),
-        formation_load_from_drone: UnitQuaternion::from_euler_angles(
-            0.0,
-            0.0,
-            azimuth(i) + std::f64::consts::PI,
-        ),
+        formation_pos_load_frd_m: Vector3::new(0.6 * azimuth(i).cos(), 0.6 * azimuth(i).sin(), -0.966),
+        formation_load_from_drone: UnitQuaternion::from_euler_angles(0.0, 0.0, azimuth(i) + std::f64::consts::PI),
     };
     let mut attach = [Vector3::zeros(); MAX_DRONES];
     for (i, a) in attach.iter_mut().enumerate().take(3) {
@@ -100,8 +91,7 @@ fn observation(timestamp_us: u64, drone: usize) -> MarkerObservation {
     let marker = MarkerMount::on_top(0.2, 0.1);
     let r_wc = pose.q_ned_frd * cam.mount.body_from_cam;
     let corners = marker_corners(0.2).map(|c| {
-        let p_w =
-            Vector3::new(0.0, 0.0, -3.0) + marker.pos_load_frd_m + marker.load_from_marker * c;
+        let p_w = Vector3::new(0.0, 0.0, -3.0) + marker.pos_load_frd_m + marker.load_from_marker * c;
         cam.intrinsics
             .project(&(r_wc.inverse() * (p_w - pose.pos_ned_m)))
             .expect("the marker is in view from the formation pose")

@@ -189,6 +189,16 @@ fn run_lockstep(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &Atomic
     Ok(())
 }
 
+/// Serves `fleet` in real time until `stop` is set (for harnesses that run it in a thread).
+pub fn run_realtime_until(fleet: &mut Fleet, stop: &AtomicBool) {
+    let start = Instant::now();
+    let t0 = fleet.time_us();
+    while !stop.load(Ordering::Relaxed) {
+        realtime_ticks(fleet, start, t0);
+        std::thread::sleep(Duration::from_micros(TICK_US / 2));
+    }
+}
+
 /// Ticks the fleet so simulated time follows the wall clock; sleeps between ticks.
 fn run_realtime(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &AtomicBool) -> anyhow::Result<()> {
     let start = Instant::now();

@@ -60,8 +60,7 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
             rng.uniform(-std::f64::consts::PI, std::f64::consts::PI),
         );
         let rotation: Rotation3<f64> =
-            (UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0) * tilt)
-                .to_rotation_matrix();
+            (UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0) * tilt).to_rotation_matrix();
         let z = rng.uniform(0.4, 6.0);
         let t = Vector3::new(rng.uniform(-0.3, 0.3) * z, rng.uniform(-0.2, 0.2) * z, z);
         let corners: Vec<[f64; 2]> = marker_corners(SIDE_M)
@@ -103,18 +102,11 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
         let ours = ippe_square(corners, SIDE_M, &k).expect("accepted above");
         let flat = |j: usize| -> Vec<f64> {
             let r = ours[j].cam_from_marker.matrix();
-            let mut v: Vec<f64> = (0..3)
-                .flat_map(|row| (0..3).map(move |col| r[(row, col)]))
-                .collect();
+            let mut v: Vec<f64> = (0..3).flat_map(|row| (0..3).map(move |col| r[(row, col)])).collect();
             v.extend(ours[j].pos_cam_m.iter());
             v
         };
-        let distance = |a: &[f64], b: &[f64]| {
-            a.iter()
-                .zip(b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0f64, f64::max)
-        };
+        let distance = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f64, f64::max);
         let (o0, o1) = (flat(0), flat(1));
         let (c0, c1) = (&theirs[..12], &theirs[12..]);
         // Order-independent: OpenCV sorts by a float32 error, which may swap near-ties.
@@ -127,8 +119,5 @@ fn ippe_square_matches_opencv_solve_pnp_generic_on_both_solutions() {
         );
         worst = worst.max(d);
     }
-    eprintln!(
-        "IPPE vs OpenCV: {} cases, worst difference {worst:e}",
-        cases.len()
-    );
+    eprintln!("IPPE vs OpenCV: {} cases, worst difference {worst:e}", cases.len());
 }

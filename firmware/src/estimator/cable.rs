@@ -47,11 +47,7 @@ pub struct CableDynamics {
 /// Accelerations of the load in `state` hanging from `drones` (the first `drones.len()` cables).
 ///
 /// `None` when the inertia is singular or the cable geometry is degenerate.
-pub fn cable_dynamics(
-    state: &LoadState,
-    drones: &[DroneMotion],
-    model: &LoadModel,
-) -> Option<CableDynamics> {
+pub fn cable_dynamics(state: &LoadState, drones: &[DroneMotion], model: &LoadModel) -> Option<CableDynamics> {
     let n = drones.len().min(MAX_DRONES);
     let r_wl = state.q_ned_frd.to_rotation_matrix();
     let j_inv = model.inertia_kg_m2.try_inverse()?;
@@ -79,8 +75,8 @@ pub fn cable_dynamics(
         lever[i] = d;
         slack[i] = len < model.cable_length_m[i] - SLACK_MARGIN_M;
         let rel_vel = drones[i].vel_ned_m_s - attach_vel;
-        let attach_acc_free = Vector3::new(0.0, 0.0, GRAVITY_M_S2)
-            + r_wl * (alpha_free.cross(&r) + w.cross(&w.cross(&r)));
+        let attach_acc_free =
+            Vector3::new(0.0, 0.0, GRAVITY_M_S2) + r_wl * (alpha_free.cross(&r) + w.cross(&w.cross(&r)));
         b[i] = lever[i].dot(&(drones[i].acc_ned_m_s2 - attach_acc_free)) + rel_vel.norm_squared();
     }
     for i in 0..n {

@@ -11,9 +11,8 @@ use super::predict::{MAX_STEP_S, PredictInput, ProcessNoise, predict_cable, pred
 use super::state::{ATT, Cov, LoadState, POS, RATE, VEL};
 use super::update::{Gate, update_pose};
 use crate::vision::{
-    AmbiguityConfig, Camera, ChoiceBasis, DronePose, IppeError, LoadPoseMeasurement, MarkerMount,
-    MeasurementNoise, choose_solution, expected_cam_from_marker, ippe_square,
-    load_pose_from_marker,
+    AmbiguityConfig, Camera, ChoiceBasis, DronePose, IppeError, LoadPoseMeasurement, MarkerMount, MeasurementNoise,
+    choose_solution, expected_cam_from_marker, ippe_square, load_pose_from_marker,
 };
 
 /// History length by default: 48 steps cover 150 ms of measurement latency at 300 Hz.
@@ -102,10 +101,7 @@ impl fmt::Display for EstimatorError {
                 write!(f, "marker observation from unknown drone {drone}")
             }
             Self::Ippe { drone, error } => write!(f, "drone {drone}: {error}"),
-            Self::NotAfter {
-                timestamp_us,
-                now_us,
-            } => write!(
+            Self::NotAfter { timestamp_us, now_us } => write!(
                 f,
                 "prediction input at {timestamp_us} us does not follow the filter time {now_us} us"
             ),
@@ -224,9 +220,7 @@ impl<const H: usize> Estimator<H> {
     /// Whether the filter has a current estimate.
     pub fn is_valid(&self) -> bool {
         match self.time_us {
-            Some(now) if self.initialized => {
-                now.saturating_sub(self.last_accepted_us) <= self.config.max_coast_us
-            }
+            Some(now) if self.initialized => now.saturating_sub(self.last_accepted_us) <= self.config.max_coast_us,
             _ => false,
         }
     }
@@ -280,33 +274,21 @@ impl<const H: usize> Estimator<H> {
     }
 
     /// Fuses one marker observation at its capture time.
-    pub fn update_marker(
-        &mut self,
-        obs: &MarkerObservation,
-    ) -> Result<UpdateOutcome, EstimatorError> {
+    pub fn update_marker(&mut self, obs: &MarkerObservation) -> Result<UpdateOutcome, EstimatorError> {
         let drone = obs.drone;
         if drone >= self.config.drone_count.min(MAX_DRONES) {
             return Err(EstimatorError::UnknownDrone { drone });
         }
         let setup = self.config.drones[drone];
-        let solutions = ippe_square(
-            &obs.corners_px,
-            self.config.marker.side_m,
-            &setup.camera.intrinsics,
-        )
-        .map_err(|error| EstimatorError::Ippe { drone, error })?;
+        let solutions = ippe_square(&obs.corners_px, self.config.marker.side_m, &setup.camera.intrinsics)
+            .map_err(|error| EstimatorError::Ippe { drone, error })?;
         self.observe_drone_pose(drone, obs.timestamp_us, obs.drone_pose);
         let now = *self.time_us.get_or_insert(obs.timestamp_us);
 
         if !self.is_valid() {
             // Eq. 4.7/4.8: the formation says where the load should be relative to this drone.
             let q_load = obs.drone_pose.q_ned_frd * setup.formation_load_from_drone.inverse();
-            let expected = expected_cam_from_marker(
-                &obs.drone_pose,
-                &setup.camera,
-                &self.config.marker,
-                &q_load,
-            );
+            let expected = expected_cam_from_marker(&obs.drone_pose, &setup.camera, &self.config.marker, &q_load);
             let choice = choose_solution(&solutions, Some(&expected), None, &self.config.ambiguity);
             let meas = self.compose(&choice.pose, obs, &setup.camera);
             self.initialize(&meas, now, obs.timestamp_us);
@@ -331,21 +313,11 @@ impl<const H: usize> Estimator<H> {
             None => (self.x, self.p, now),
         };
 
-        let expected = expected_cam_from_marker(
-            &obs.drone_pose,
-            &setup.camera,
-            &self.config.marker,
-            &x.q_ned_frd,
-        );
+        let expected = expected_cam_from_marker(&obs.drone_pose, &setup.camera, &self.config.marker, &x.q_ned_frd);
         let previous = self.last_choice[drone]
             .filter(|(t, _)| obs.timestamp_us.abs_diff(*t) <= self.config.temporal_window_us)
             .map(|(_, r)| r);
-        let choice = choose_solution(
-            &solutions,
-            Some(&expected),
-            previous.as_ref(),
-            &self.config.ambiguity,
-        );
+        let choice = choose_solution(&solutions, Some(&expected), previous.as_ref(), &self.config.ambiguity);
         let mut meas = self.compose(&choice.pose, obs, &setup.camera);
         // Step boundaries are up to half a step from the capture time: carry the measurement
         // there with the estimated motion (the error left is second order in the offset).
@@ -438,8 +410,7 @@ impl<const H: usize> Estimator<H> {
             count += 1.0;
         }
         let pos_var = self.config.quasi_static_pos_sigma_m * self.config.quasi_static_pos_sigma_m;
-        let att_var =
-            self.config.quasi_static_att_sigma_rad * self.config.quasi_static_att_sigma_rad;
+        let att_var = self.config.quasi_static_att_sigma_rad * self.config.quasi_static_att_sigma_rad;
         let mut pose_covariance = Matrix6::zeros();
         pose_covariance
             .fixed_view_mut::<3, 3>(0, 0)
@@ -455,11 +426,7 @@ impl<const H: usize> Estimator<H> {
                 UnitQuaternion::from_quaternion(q),
             )
         } else {
-            (
-                EstimateSource::None,
-                Vector3::zeros(),
-                UnitQuaternion::identity(),
-            )
+            (EstimateSource::None, Vector3::zeros(), UnitQuaternion::identity())
         };
         LoadPoseEstimate {
             timestamp_us,
@@ -534,13 +501,7 @@ impl<const H: usize> Estimator<H> {
 }
 
 /// Integrates one input from `from_us` to its timestamp in steps of at most `MAX_STEP_S`.
-fn propagate(
-    config: &EstimatorConfig,
-    x: &mut LoadState,
-    p: &mut Cov,
-    from_us: u64,
-    input: &PredictInput,
-) {
+fn propagate(config: &EstimatorConfig, x: &mut LoadState, p: &mut Cov, from_us: u64, input: &PredictInput) {
     let total_s = input.timestamp_us().saturating_sub(from_us) as f64 * 1e-6;
     let steps = libm::ceil(total_s / MAX_STEP_S).max(1.0);
     let dt_s = total_s / steps;

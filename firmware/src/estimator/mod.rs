@@ -17,8 +17,8 @@ pub mod update;
 
 pub use cable::{CableDynamics, DroneMotion, GRAVITY_M_S2, LoadModel, MAX_DRONES, cable_dynamics};
 pub use filter::{
-    DEFAULT_HISTORY, DroneSetup, EstimateSource, Estimator, EstimatorConfig, EstimatorError,
-    EstimatorStats, LoadPoseEstimate, MarkerObservation, UpdateOutcome,
+    DEFAULT_HISTORY, DroneSetup, EstimateSource, Estimator, EstimatorConfig, EstimatorError, EstimatorStats,
+    LoadPoseEstimate, MarkerObservation, UpdateOutcome,
 };
 pub use predict::{CableSample, ImuSample, PredictInput, ProcessNoise};
 pub use state::LoadState;

@@ -2,9 +2,7 @@
 
 use nalgebra::{Matrix3, SMatrix, UnitQuaternion, Vector3};
 
-use super::cable::{
-    CableDynamics, DroneMotion, GRAVITY_M_S2, LoadModel, MAX_DRONES, cable_dynamics,
-};
+use super::cable::{CableDynamics, DroneMotion, GRAVITY_M_S2, LoadModel, MAX_DRONES, cable_dynamics};
 use super::state::{ATT, Cov, LoadState, N, POS, RATE, VEL, symmetrize};
 
 /// One sample of the load's IMU (FRD body frame): means over the interval ending at
@@ -61,13 +59,7 @@ pub struct ProcessNoise {
 pub const MAX_STEP_S: f64 = 0.01;
 
 /// Propagates with one IMU sample held over `dt_s`.
-pub fn predict_imu(
-    x: &mut LoadState,
-    p: &mut Cov,
-    imu: &ImuSample,
-    dt_s: f64,
-    noise: &ProcessNoise,
-) {
+pub fn predict_imu(x: &mut LoadState, p: &mut Cov, imu: &ImuSample, dt_s: f64, noise: &ProcessNoise) {
     let w = imu.gyro_frd_rad_s;
     // The sample is the mean over the interval: rotate it with the mid-interval attitude.
     let r = (x.q_ned_frd * UnitQuaternion::from_scaled_axis(w * (0.5 * dt_s))).to_rotation_matrix();

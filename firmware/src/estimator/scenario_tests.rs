@@ -65,10 +65,7 @@ fn average_nees_lies_in_the_95_percent_band() {
             chi2_quantile(dof, -1.96) / runs as f64,
             chi2_quantile(dof, 1.96) / runs as f64,
         );
-        assert!(
-            lo < mean && mean < hi,
-            "mean NEES {mean} outside [{lo}, {hi}]"
-        );
+        assert!(lo < mean && mean < hi, "mean NEES {mean} outside [{lo}, {hi}]");
     }
 }
 
@@ -106,10 +103,7 @@ fn falls_back_to_the_formation_centre_without_valid_estimate() {
 
     // Initialized by a marker, then blind for longer than the coasting limit.
     est.predict(&imu(0.0)).expect("first input sets the clock");
-    assert_eq!(
-        est.update_marker(&observation(0.0, 1)),
-        Ok(UpdateOutcome::Initialized)
-    );
+    assert_eq!(est.update_marker(&observation(0.0, 1)), Ok(UpdateOutcome::Initialized));
     assert_eq!(est.estimate().source, EstimateSource::Filter);
     for k in 1..=250 {
         est.predict(&imu(k as f64 * 0.005)).expect("time advances");
@@ -133,19 +127,12 @@ fn late_observation_is_fused_at_its_capture_time() {
             est.predict(&imu(t)).expect("time advances");
         }
         if t >= capture && t - 0.005 < capture {
-            on_time
-                .update_marker(&observation(capture, 2))
-                .expect("valid view");
+            on_time.update_marker(&observation(capture, 2)).expect("valid view");
         }
     }
     // 150 ms after capture the late copy arrives.
-    let outcome = late
-        .update_marker(&observation(capture, 2))
-        .expect("valid view");
-    assert!(
-        matches!(outcome, UpdateOutcome::Accepted { .. }),
-        "{outcome:?}"
-    );
+    let outcome = late.update_marker(&observation(capture, 2)).expect("valid view");
+    assert!(matches!(outcome, UpdateOutcome::Accepted { .. }), "{outcome:?}");
     let (a, b) = (on_time.estimate(), late.estimate());
     assert!((a.pos_ned_m - b.pos_ned_m).norm() < 1e-3, "{a:?} {b:?}");
     assert!(a.q_ned_frd.angle_to(&b.q_ned_frd) < 1e-3);
@@ -166,13 +153,9 @@ fn flipped_measurement_is_gated() {
     }
     // A drone whose attitude is reported 30 deg off gives an inconsistent load pose.
     let mut obs = observation(0.1, 1);
-    obs.drone_pose.q_ned_frd =
-        UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0) * obs.drone_pose.q_ned_frd;
+    obs.drone_pose.q_ned_frd = UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0) * obs.drone_pose.q_ned_frd;
     let outcome = est.update_marker(&obs).expect("valid view");
-    assert!(
-        matches!(outcome, UpdateOutcome::Gated { .. }),
-        "{outcome:?}"
-    );
+    assert!(matches!(outcome, UpdateOutcome::Gated { .. }), "{outcome:?}");
     assert_eq!(est.estimate().source, EstimateSource::Filter);
 }
 
@@ -182,13 +165,9 @@ fn cable_model_recovers_the_load_accelerations_from_the_drones_motion() {
     for t in [0.0, 1.3, 4.7] {
         let truth = testsim::truth(t);
         let drones = testsim::drone_motion(t);
-        let d =
-            super::cable::cable_dynamics(&truth.state, &drones, &model).expect("three taut cables");
+        let d = super::cable::cable_dynamics(&truth.state, &drones, &model).expect("three taut cables");
         assert!((d.acc_ned_m_s2 - truth.acc_ned_m_s2).norm() < 1e-3, "{d:?}");
-        assert!(
-            (d.ang_acc_frd_rad_s2 - truth.ang_acc_frd_rad_s2).norm() < 1e-2,
-            "{d:?}"
-        );
+        assert!((d.ang_acc_frd_rad_s2 - truth.ang_acc_frd_rad_s2).norm() < 1e-2, "{d:?}");
         assert!(d.tension_n[..DRONES].iter().all(|&t| t > 1.0));
     }
 }

@@ -14,8 +14,8 @@ use super::filter::{DroneSetup, Estimator, EstimatorConfig, MarkerObservation};
 use super::predict::{CableSample, ImuSample, PredictInput, ProcessNoise};
 use super::state::{ATT, LoadState, POS, VEL};
 use crate::vision::{
-    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise,
-    ippe_square, marker_corners,
+    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, ippe_square,
+    marker_corners,
 };
 
 pub const DRONES: usize = 3;
@@ -147,12 +147,10 @@ pub fn drone_positions(t: f64) -> [Vector3<f64>; DRONES] {
     let mut a = SMatrix::<f64, 6, 9>::zeros();
     for i in 0..DRONES {
         let horiz = FORMATION_RADIUS_M - ATTACH_RADIUS_M;
-        let u = (yaw * Vector3::new(horiz * azimuth(i).cos(), horiz * azimuth(i).sin(), -drop))
-            .normalize();
+        let u = (yaw * Vector3::new(horiz * azimuth(i).cos(), horiz * azimuth(i).sin(), -drop)).normalize();
         let tension = MASS_KG * GRAVITY_M_S2 * CABLE_M / (DRONES as f64 * drop);
         t0.fixed_rows_mut::<3>(3 * i).copy_from(&(u * tension));
-        a.fixed_view_mut::<3, 3>(0, 3 * i)
-            .copy_from(&Matrix3::identity());
+        a.fixed_view_mut::<3, 3>(0, 3 * i).copy_from(&Matrix3::identity());
         a.fixed_view_mut::<3, 3>(3, 3 * i)
             .copy_from(&(r_wl * model.attach_frd_m[i]).cross_matrix());
     }
@@ -163,9 +161,7 @@ pub fn drone_positions(t: f64) -> [Vector3<f64>; DRONES] {
         .copy_from(&(MASS_KG * (tr.acc_ned_m_s2 - Vector3::new(0.0, 0.0, GRAVITY_M_S2))));
     need.fixed_rows_mut::<3>(3)
         .copy_from(&(r_wl * (j * tr.ang_acc_frd_rad_s2 + w.cross(&(j * w)))));
-    let aat_inv = (a * a.transpose())
-        .try_inverse()
-        .expect("three non-parallel cables");
+    let aat_inv = (a * a.transpose()).try_inverse().expect("three non-parallel cables");
     let tensions = t0 + a.transpose() * aat_inv * (need - a * t0);
     core::array::from_fn(|i| {
         let attach = tr.state.pos_ned_m + r_wl * model.attach_frd_m[i];
@@ -175,11 +171,7 @@ pub fn drone_positions(t: f64) -> [Vector3<f64>; DRONES] {
 
 pub fn drone_motion(t: f64) -> [DroneMotion; DRONES] {
     const H: f64 = 1e-3;
-    let (before, now, after) = (
-        drone_positions(t - H),
-        drone_positions(t),
-        drone_positions(t + H),
-    );
+    let (before, now, after) = (drone_positions(t - H), drone_positions(t), drone_positions(t + H));
     core::array::from_fn(|i| DroneMotion {
         pos_ned_m: now[i],
         vel_ned_m_s: (after[i] - before[i]) / (2.0 * H),
@@ -383,15 +375,13 @@ pub fn run(scenario: &Scenario) -> RunMetrics {
                 ]
             });
             let truth_pose = drone_pose(t, i);
-            let noisy_att =
-                UnitQuaternion::from_scaled_axis(vec_noise(&mut rng, DRONE_ATT_SIGMA_RAD));
+            let noisy_att = UnitQuaternion::from_scaled_axis(vec_noise(&mut rng, DRONE_ATT_SIGMA_RAD));
             let obs = MarkerObservation {
                 timestamp_us: us(t),
                 drone: i,
                 corners_px: corners,
                 drone_pose: DronePose {
-                    pos_ned_m: truth_pose.pos_ned_m
-                        + vec_noise(&mut rng, scenario.drone_pos_sigma_m),
+                    pos_ned_m: truth_pose.pos_ned_m + vec_noise(&mut rng, scenario.drone_pos_sigma_m),
                     q_ned_frd: noisy_att * truth_pose.q_ned_frd,
                 },
             };
@@ -424,8 +414,7 @@ pub fn run(scenario: &Scenario) -> RunMetrics {
                 let _ = est.update_marker(obs);
             }
             Event::Predict(input) => {
-                est.predict(input)
-                    .expect("inputs are generated in time order");
+                est.predict(input).expect("inputs are generated in time order");
                 let t = input.timestamp_us() as f64 * 1e-6;
                 if t < 2.0 {
                     continue;
@@ -449,17 +438,7 @@ pub fn run(scenario: &Scenario) -> RunMetrics {
                 if est.is_valid() {
                     let (x, p) = est.state();
                     let e = x.error_to(&tr);
-                    let idx = [
-                        POS,
-                        POS + 1,
-                        POS + 2,
-                        VEL,
-                        VEL + 1,
-                        VEL + 2,
-                        ATT,
-                        ATT + 1,
-                        ATT + 2,
-                    ];
+                    let idx = [POS, POS + 1, POS + 2, VEL, VEL + 1, VEL + 2, ATT, ATT + 1, ATT + 2];
                     let sub_e = SVector::<f64, 9>::from_fn(|a, _| e[idx[a]]);
                     let sub_p = SMatrix::<f64, 9, 9>::from_fn(|a, b| p[(idx[a], idx[b])]);
                     if let Some(chol) = sub_p.cholesky() {

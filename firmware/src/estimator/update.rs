@@ -16,14 +16,9 @@ pub enum Gate {
 const OBSERVED: [usize; 6] = [POS, POS + 1, POS + 2, ATT, ATT + 1, ATT + 2];
 
 /// Squared Mahalanobis distance of `meas` from the state, and its innovation and covariance.
-fn innovation(
-    x: &LoadState,
-    p: &Cov,
-    meas: &LoadPoseMeasurement,
-) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
+fn innovation(x: &LoadState, p: &Cov, meas: &LoadPoseMeasurement) -> (SVector<f64, 6>, SMatrix<f64, 6, 6>) {
     let mut r = SVector::<f64, 6>::zeros();
-    r.fixed_rows_mut::<3>(0)
-        .copy_from(&(meas.pos_ned_m - x.pos_ned_m));
+    r.fixed_rows_mut::<3>(0).copy_from(&(meas.pos_ned_m - x.pos_ned_m));
     r.fixed_rows_mut::<3>(3)
         .copy_from(&(x.q_ned_frd.inverse() * meas.q_ned_frd).scaled_axis());
     let mut s = meas.covariance;
@@ -36,12 +31,7 @@ fn innovation(
 }
 
 /// Updates `x` and `p` with `meas` unless its squared Mahalanobis distance exceeds `gate_chi2`.
-pub fn update_pose(
-    x: &mut LoadState,
-    p: &mut Cov,
-    meas: &LoadPoseMeasurement,
-    gate_chi2: f64,
-) -> Gate {
+pub fn update_pose(x: &mut LoadState, p: &mut Cov, meas: &LoadPoseMeasurement, gate_chi2: f64) -> Gate {
     let (r, s) = innovation(x, p, meas);
     let Some(chol) = s.cholesky() else {
         return Gate::Rejected {

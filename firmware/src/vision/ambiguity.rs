@@ -101,12 +101,7 @@ mod tests {
     fn prior_overrides_a_slightly_lower_reprojection_error() {
         let solutions = [pose(3.0, 0.50), pose(2.6, 0.55)];
         let expected = UnitQuaternion::from_euler_angles(2.62, 0.0, 0.0).to_rotation_matrix();
-        let choice = choose_solution(
-            &solutions,
-            Some(&expected),
-            None,
-            &AmbiguityConfig::default(),
-        );
+        let choice = choose_solution(&solutions, Some(&expected), None, &AmbiguityConfig::default());
         assert_eq!((choice.index, choice.basis), (1, ChoiceBasis::Prior));
     }
 
@@ -114,12 +109,7 @@ mod tests {
     fn decisive_reprojection_error_overrides_a_wrong_prior() {
         let solutions = [pose(3.0, 0.5), pose(2.6, 12.0)];
         let expected = UnitQuaternion::from_euler_angles(2.6, 0.0, 0.0).to_rotation_matrix();
-        let choice = choose_solution(
-            &solutions,
-            Some(&expected),
-            None,
-            &AmbiguityConfig::default(),
-        );
+        let choice = choose_solution(&solutions, Some(&expected), None, &AmbiguityConfig::default());
         assert_eq!((choice.index, choice.basis), (0, ChoiceBasis::Reprojection));
     }
 
@@ -127,12 +117,7 @@ mod tests {
     fn previous_choice_keeps_the_sequence_consistent_without_a_prior() {
         let previous = UnitQuaternion::from_euler_angles(2.58, 0.0, 0.0).to_rotation_matrix();
         let solutions = [pose(3.0, 0.50), pose(2.6, 0.52)];
-        let choice = choose_solution(
-            &solutions,
-            None,
-            Some(&previous),
-            &AmbiguityConfig::default(),
-        );
+        let choice = choose_solution(&solutions, None, Some(&previous), &AmbiguityConfig::default());
         assert_eq!((choice.index, choice.basis), (1, ChoiceBasis::Temporal));
         let choice = choose_solution(&solutions, None, None, &AmbiguityConfig::default());
         assert_eq!((choice.index, choice.basis), (0, ChoiceBasis::LowestError));

@@ -43,9 +43,7 @@ impl Intrinsics {
 
     /// The matrix K of Eq. 4.2 (zero skew).
     pub fn matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(
-            self.fx_px, 0.0, self.cx_px, 0.0, self.fy_px, self.cy_px, 0.0, 0.0, 1.0,
-        )
+        Matrix3::new(self.fx_px, 0.0, self.cx_px, 0.0, self.fy_px, self.cy_px, 0.0, 0.0, 1.0)
     }
 }
 
@@ -66,8 +64,7 @@ impl CameraMount {
         let x_cam = Vector3::new(0.0, 1.0, 0.0);
         let z_cam = Vector3::new(s, 0.0, c);
         let y_cam = z_cam.cross(&x_cam);
-        let rotation =
-            Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_cam, y_cam, z_cam]));
+        let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x_cam, y_cam, z_cam]));
         Self {
             body_from_cam: UnitQuaternion::from_rotation_matrix(&rotation),
             pos_body_frd_m,
@@ -110,11 +107,7 @@ mod tests {
 
     #[test]
     fn points_behind_the_camera_do_not_project() {
-        assert!(
-            intrinsics()
-                .project(&Vector3::new(0.0, 0.0, -1.0))
-                .is_none()
-        );
+        assert!(intrinsics().project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
     }
 
     #[test]

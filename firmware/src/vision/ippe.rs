@@ -54,10 +54,7 @@ impl fmt::Display for IppeError {
             Self::NonFinite => write!(f, "marker observation: non-finite corner pixel or side"),
             Self::NonPositiveSide => write!(f, "marker observation: marker side must be positive"),
             Self::DegenerateCorners => {
-                write!(
-                    f,
-                    "marker observation: the four corners do not form a quadrilateral"
-                )
+                write!(f, "marker observation: the four corners do not form a quadrilateral")
             }
         }
     }
@@ -97,15 +94,10 @@ pub fn ippe_square(
         MarkerPose {
             cam_from_marker: rotation,
             pos_cam_m,
-            reprojection_error_px: reprojection_rms_px(
-                corners_px, side_m, intrinsics, &rotation, &pos_cam_m,
-            ),
+            reprojection_error_px: reprojection_rms_px(corners_px, side_m, intrinsics, &rotation, &pos_cam_m),
         }
     });
-    if poses
-        .iter()
-        .any(|p| !p.pos_cam_m.iter().all(|v| v.is_finite()))
-    {
+    if poses.iter().any(|p| !p.pos_cam_m.iter().all(|v| v.is_finite())) {
         return Err(IppeError::DegenerateCorners);
     }
     if poses[1].reprojection_error_px < poses[0].reprojection_error_px {
@@ -150,10 +142,7 @@ pub fn reprojection_rms_px(
 }
 
 /// The homography (h22 = 1) taking the model square to the normalized image corners.
-fn square_homography(
-    model: &[Vector2<f64>; 4],
-    image: &[Vector2<f64>; 4],
-) -> Result<Matrix3<f64>, IppeError> {
+fn square_homography(model: &[Vector2<f64>; 4], image: &[Vector2<f64>; 4]) -> Result<Matrix3<f64>, IppeError> {
     let mut a = SMatrix::<f64, 8, 8>::zeros();
     let mut b = SVector::<f64, 8>::zeros();
     for (i, (m, p)) in model.iter().zip(image).enumerate() {
@@ -169,9 +158,7 @@ fn square_homography(
     if !h.iter().all(|v| v.is_finite()) {
         return Err(IppeError::DegenerateCorners);
     }
-    Ok(Matrix3::new(
-        h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0,
-    ))
+    Ok(Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], 1.0))
 }
 
 /// The rotation taking the unit z axis onto the direction of `v` (Rodrigues about z x v).
@@ -197,10 +184,7 @@ fn rotation_z_to(v: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// The two IPPE rotations from the homography's Jacobian at the centre and the centre's image.
-fn ippe_rotations(
-    jac: &nalgebra::Matrix2<f64>,
-    centre: &Vector2<f64>,
-) -> Option<(Rotation3<f64>, Rotation3<f64>)> {
+fn ippe_rotations(jac: &nalgebra::Matrix2<f64>, centre: &Vector2<f64>) -> Option<(Rotation3<f64>, Rotation3<f64>)> {
     // Rotate the camera so the line of sight through the centre becomes its z axis; in that
     // frame the projection is locally affine and the 2x2 block of the rotation is J scaled.
     let rv = rotation_z_to(&Vector3::new(centre.x, centre.y, 1.0));
@@ -212,10 +196,8 @@ fn ippe_rotations(
     );
     let a = b.try_inverse()? * jac;
     let ata = a * a.transpose();
-    let gamma_sq = 0.5
-        * (ata[(0, 0)]
-            + ata[(1, 1)]
-            + libm::sqrt(sq(ata[(0, 0)] - ata[(1, 1)]) + 4.0 * sq(ata[(0, 1)])));
+    let gamma_sq =
+        0.5 * (ata[(0, 0)] + ata[(1, 1)] + libm::sqrt(sq(ata[(0, 0)] - ata[(1, 1)]) + 4.0 * sq(ata[(0, 1)])));
     let gamma = libm::sqrt(gamma_sq);
     if !gamma.is_finite() || gamma < f64::from(f32::EPSILON) {
         return None;
@@ -260,8 +242,7 @@ fn least_squares_translation(
         }
     }
     // A^T A is invertible for any four distinct image points (its first block is 4 I).
-    ata.try_inverse()
-        .map_or(Vector3::repeat(f64::NAN), |inv| inv * atb)
+    ata.try_inverse().map_or(Vector3::repeat(f64::NAN), |inv| inv * atb)
 }
 
 #[cfg(test)]
@@ -292,8 +273,7 @@ mod tests {
     fn exact_corners_give_the_true_pose_with_zero_error() {
         let rotation = UnitQuaternion::from_euler_angles(2.6, 0.3, -0.4).to_rotation_matrix();
         let t = Vector3::new(0.1, -0.05, 1.2);
-        let poses = ippe_square(&project(&rotation, &t, 0.2), 0.2, &intrinsics())
-            .expect("a well-posed marker view");
+        let poses = ippe_square(&project(&rotation, &t, 0.2), 0.2, &intrinsics()).expect("a well-posed marker view");
         assert!(poses[0].reprojection_error_px < 1e-9);
         assert!((poses[0].cam_from_marker.matrix() - rotation.matrix()).norm() < 1e-9);
         assert!((poses[0].pos_cam_m - t).norm() < 1e-9);
@@ -318,23 +298,12 @@ mod tests {
     fn degenerate_and_non_finite_corners_are_errors() {
         let k = intrinsics();
         let collinear = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
-        assert_eq!(
-            ippe_square(&collinear, 0.2, &k),
-            Err(IppeError::DegenerateCorners)
-        );
+        assert_eq!(ippe_square(&collinear, 0.2, &k), Err(IppeError::DegenerateCorners));
         let repeated = [[10.0, 10.0]; 4];
         assert!(ippe_square(&repeated, 0.2, &k).is_err());
         let nan = [[f64::NAN, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
         assert_eq!(ippe_square(&nan, 0.2, &k), Err(IppeError::NonFinite));
-        let square = [
-            [300.0, 200.0],
-            [340.0, 200.0],
-            [340.0, 240.0],
-            [300.0, 240.0],
-        ];
-        assert_eq!(
-            ippe_square(&square, 0.0, &k),
-            Err(IppeError::NonPositiveSide)
-        );
+        let square = [[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]];
+        assert_eq!(ippe_square(&square, 0.0, &k), Err(IppeError::NonPositiveSide));
     }
 }

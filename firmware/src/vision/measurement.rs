@@ -92,8 +92,7 @@ pub fn load_pose_from_marker(
     let r_lc = r_wl.inverse() * r_wc;
     let lever = r_wl.matrix() * marker.pos_load_frd_m.cross_matrix();
     let mut g = Matrix6::zeros();
-    g.fixed_view_mut::<3, 3>(0, 0)
-        .copy_from(&(lever * r_lc.matrix()));
+    g.fixed_view_mut::<3, 3>(0, 0).copy_from(&(lever * r_lc.matrix()));
     g.fixed_view_mut::<3, 3>(0, 3).copy_from(r_wc.matrix());
     g.fixed_view_mut::<3, 3>(3, 0).copy_from(r_lc.matrix());
     let mut covariance = g * cov_cam * g.transpose();
@@ -104,14 +103,12 @@ pub fn load_pose_from_marker(
     let d = lever_ned.cross_matrix();
     let r_lw = r_wl.inverse();
     let mut drone = Matrix6::zeros();
-    drone.fixed_view_mut::<3, 3>(0, 0).copy_from(
-        &(Matrix3::identity() * sq(noise.drone_pos_sigma_m) + d * d.transpose() * att_var),
-    );
+    drone
+        .fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(Matrix3::identity() * sq(noise.drone_pos_sigma_m) + d * d.transpose() * att_var));
     let cross = -d * r_lw.matrix().transpose() * att_var;
     drone.fixed_view_mut::<3, 3>(0, 3).copy_from(&cross);
-    drone
-        .fixed_view_mut::<3, 3>(3, 0)
-        .copy_from(&cross.transpose());
+    drone.fixed_view_mut::<3, 3>(3, 0).copy_from(&cross.transpose());
     drone
         .fixed_view_mut::<3, 3>(3, 3)
         .copy_from(&(Matrix3::identity() * att_var));
@@ -153,9 +150,7 @@ pub fn camera_pose_covariance(
     let info = jac.transpose() * jac;
     // Four points in general position make the 6x6 information matrix positive definite; a
     // near-degenerate view gets a huge covariance instead, which the gate then refuses.
-    let inverse = info
-        .cholesky()
-        .map_or(Matrix6::identity() * 1e6, |c| c.inverse());
+    let inverse = info.cholesky().map_or(Matrix6::identity() * 1e6, |c| c.inverse());
     inverse * sq(pixel_sigma_px)
 }
 

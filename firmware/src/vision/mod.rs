@@ -17,6 +17,5 @@ pub use ambiguity::{AmbiguityConfig, Choice, ChoiceBasis, choose_solution};
 pub use camera::{Camera, CameraMount, Intrinsics};
 pub use ippe::{IppeError, MarkerPose, ippe_square, marker_corners};
 pub use measurement::{
-    DronePose, LoadPoseMeasurement, MarkerMount, MeasurementNoise, expected_cam_from_marker,
-    load_pose_from_marker,
+    DronePose, LoadPoseMeasurement, MarkerMount, MeasurementNoise, expected_cam_from_marker, load_pose_from_marker,
 };
