@@ -83,59 +83,142 @@ impl Column {
     }
 
     /// Value `i` as f64 (exact for all types but 64-bit integers above 2^53).
-    // One cast for every element type, f64 included.
-    #[allow(clippy::unnecessary_cast)]
     pub fn get_f64(&self, i: usize) -> Option<f64> {
-        each!(self, v => v.get(i).map(|&x| x as f64))
+        each!(self, v => v.get(i).map(|&x| AsF64::as_f64(x)))
     }
 
     /// All values as f64 (see [`Column::get_f64`]).
-    #[allow(clippy::unnecessary_cast)]
     pub fn to_f64_vec(&self) -> Vec<f64> {
-        each!(self, v => v.iter().map(|&x| x as f64).collect())
+        each!(self, v => v.iter().map(|&x| AsF64::as_f64(x)).collect())
     }
 
     /// The field of type `ty` at `offset` in each record starting at `records[i]` in `bytes`.
     ///
-    /// Every record lies whole in `bytes` and holds the field (the layout's invariant); a value
-    /// outside `bytes` would read as 0 rather than panic.
-    pub(crate) fn gather(ty: BaseType, bytes: &[u8], records: &[usize], offset: usize) -> Self {
-        let at = |r: usize| r + offset;
+    /// A record that does not hold the field whole inside `bytes` reads as 0 rather than panic.
+    /// (The reader gathers all columns at once with [`gather_columns`].)
+    #[cfg(test)] fn gather(ty: BaseType, bytes: &[u8], records: &[usize], offset: usize) -> Self {
+        let mut columns = gather_columns(&[(ty, offset)], offset + ty.size(), bytes, records);
+        columns.pop().unwrap_or_else(|| Self::empty(ty, 0))
+    }
+
+    /// An empty column of type `ty` with room for `capacity` values.
+    fn empty(ty: BaseType, capacity: usize) -> Self {
         match ty {
-            BaseType::I8 => Self::I8(collect(bytes, records, at, |[b]| b as i8)),
-            BaseType::U8 => Self::U8(collect(bytes, records, at, |[b]| b)),
-            BaseType::Bool => Self::Bool(collect(bytes, records, at, |[b]| b)),
-            BaseType::Char => Self::Char(collect(bytes, records, at, |[b]| b as i8)),
-            BaseType::I16 => Self::I16(collect(bytes, records, at, i16::from_le_bytes)),
-            BaseType::U16 => Self::U16(collect(bytes, records, at, u16::from_le_bytes)),
-            BaseType::I32 => Self::I32(collect(bytes, records, at, i32::from_le_bytes)),
-            BaseType::U32 => Self::U32(collect(bytes, records, at, u32::from_le_bytes)),
-            BaseType::F32 => Self::F32(collect(bytes, records, at, f32::from_le_bytes)),
-            BaseType::I64 => Self::I64(collect(bytes, records, at, i64::from_le_bytes)),
-            BaseType::U64 => Self::U64(collect(bytes, records, at, u64::from_le_bytes)),
-            BaseType::F64 => Self::F64(collect(bytes, records, at, f64::from_le_bytes)),
+            BaseType::I8 => Self::I8(Vec::with_capacity(capacity)),
+            BaseType::U8 => Self::U8(Vec::with_capacity(capacity)),
+            BaseType::Bool => Self::Bool(Vec::with_capacity(capacity)),
+            BaseType::Char => Self::Char(Vec::with_capacity(capacity)),
+            BaseType::I16 => Self::I16(Vec::with_capacity(capacity)),
+            BaseType::U16 => Self::U16(Vec::with_capacity(capacity)),
+            BaseType::I32 => Self::I32(Vec::with_capacity(capacity)),
+            BaseType::U32 => Self::U32(Vec::with_capacity(capacity)),
+            BaseType::F32 => Self::F32(Vec::with_capacity(capacity)),
+            BaseType::I64 => Self::I64(Vec::with_capacity(capacity)),
+            BaseType::U64 => Self::U64(Vec::with_capacity(capacity)),
+            BaseType::F64 => Self::F64(Vec::with_capacity(capacity)),
+        }
+    }
+
+    /// Appends the field at `offset` of each `size`-byte record packed in `rows`.
+    fn extend_from_rows(&mut self, rows: &[u8], size: usize, offset: usize) {
+        match self {
+            Self::I8(v) | Self::Char(v) => extend(v, rows, size, offset, |[b]| b as i8),
+            Self::U8(v) | Self::Bool(v) => extend(v, rows, size, offset, |[b]| b),
+            Self::I16(v) => extend(v, rows, size, offset, i16::from_le_bytes),
+            Self::U16(v) => extend(v, rows, size, offset, u16::from_le_bytes),
+            Self::I32(v) => extend(v, rows, size, offset, i32::from_le_bytes),
+            Self::U32(v) => extend(v, rows, size, offset, u32::from_le_bytes),
+            Self::F32(v) => extend(v, rows, size, offset, f32::from_le_bytes),
+            Self::I64(v) => extend(v, rows, size, offset, i64::from_le_bytes),
+            Self::U64(v) => extend(v, rows, size, offset, u64::from_le_bytes),
+            Self::F64(v) => extend(v, rows, size, offset, f64::from_le_bytes),
         }
     }
 }
 
-#[inline(always)]
-fn collect<T, const W: usize>(
+/// Lossless widening to f64 where the type allows it; one name for every element type, so the
+/// `each!` arms need no cast (an `f64 as f64` would be one).
+trait AsF64: Copy {
+    fn as_f64(self) -> f64;
+}
+
+macro_rules! as_f64_from {
+    ($($t:ty),*) => {$(impl AsF64 for $t {
+        fn as_f64(self) -> f64 {
+            f64::from(self)
+        }
+    })*};
+}
+as_f64_from!(i8, u8, i16, u16, i32, u32, f32, f64);
+
+macro_rules! as_f64_cast {
+    ($($t:ty),*) => {$(impl AsF64 for $t {
+        // 64-bit integers above 2^53 round, as documented on `Column::get_f64`.
+        fn as_f64(self) -> f64 {
+            self as f64
+        }
+    })*};
+}
+as_f64_cast!(i64, u64);
+
+/// Records decoded per block: the block is copied together first, so every column pass over it
+/// reads from L1 cache with a fixed stride instead of chasing offsets through the whole file.
+const BLOCK_BYTES: usize = 16 * 1024;
+
+/// The columns of `fields` (type, offset) over the `size`-byte records starting at `records[i]`
+/// in `bytes`. Every field lies inside the record (the layout's invariant); a record that does
+/// not lie whole inside `bytes` reads as zeros rather than panic.
+pub(crate) fn gather_columns(
+    fields: &[(BaseType, usize)],
+    size: usize,
     bytes: &[u8],
     records: &[usize],
-    at: impl Fn(usize) -> usize,
-    from: impl Fn([u8; W]) -> T,
-) -> Vec<T> {
-    records
+) -> Vec<Column> {
+    let mut columns: Vec<Column> = fields
         .iter()
-        .map(|&r| {
-            let start = at(r);
-            let mut b = [0u8; W];
-            if let Some(src) = bytes.get(start..start + W) {
-                b.copy_from_slice(src);
+        .map(|&(ty, _)| Column::empty(ty, records.len()))
+        .collect();
+    if size == 0 {
+        return columns;
+    }
+    let rows_per_block = (BLOCK_BYTES / size).max(1);
+    let mut block = Vec::with_capacity(rows_per_block * size);
+    for chunk in records.chunks(rows_per_block) {
+        block.clear();
+        for &r in chunk {
+            match bytes.get(r..r.saturating_add(size)) {
+                Some(record) => block.extend_from_slice(record),
+                None => block.resize(block.len() + size, 0),
             }
-            from(b)
-        })
-        .collect()
+        }
+        for (column, &(_, offset)) in columns.iter_mut().zip(fields) {
+            column.extend_from_rows(&block, size, offset);
+        }
+    }
+    columns
+}
+
+#[inline(always)]
+fn extend<T, const W: usize>(
+    out: &mut Vec<T>,
+    rows: &[u8],
+    size: usize,
+    offset: usize,
+    from: impl Fn([u8; W]) -> T,
+) {
+    let records = rows.chunks_exact(size);
+    // Checked once here, so the per-record check below folds away (each record is `size` long).
+    let Some(end) = offset.checked_add(W).filter(|&end| end <= size) else {
+        out.extend(records.map(|_| from([0u8; W])));
+        return;
+    };
+    out.extend(records.map(|record| {
+        let mut b = [0u8; W];
+        if let Some(src) = record.get(offset..end) {
+            b.copy_from_slice(src);
+        }
+        from(b)
+    }));
 }
 
 #[cfg(test)]

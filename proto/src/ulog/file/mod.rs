@@ -514,13 +514,8 @@ impl Reader {
             .into_iter()
             .filter(|s| !s.records.is_empty())
             .map(|s| {
-                // Column by column, each a tight loop of one type over the records in place.
-                let columns = s
-                    .layout
-                    .fields
-                    .iter()
-                    .map(|f| Column::gather(f.ty, bytes, &s.records, f.offset))
-                    .collect();
+                let fields: Vec<_> = s.layout.fields.iter().map(|f| (f.ty, f.offset)).collect();
+                let columns = column::gather_columns(&fields, s.layout.size, bytes, &s.records);
                 Dataset {
                     len: s.records.len(),
                     name: s.name,
