@@ -13,6 +13,8 @@ pub struct Contact {
     friction: f64,
     /// Below this slip speed friction is viscous, so resting bodies do not chatter.
     slip_eps_m_s: f64,
+    /// Farthest contact point from the centre of mass (see [`Contact::reaching`]), m.
+    reach_m: f64,
 }
 
 impl Contact {
@@ -25,16 +27,22 @@ impl Contact {
             damping_n_s_m: 2.0 * cfg.damping_ratio * (k * share).sqrt(),
             friction: cfg.friction,
             slip_eps_m_s: 0.05,
+            reach_m: f64::INFINITY,
         }
     }
 
+    /// Records how far the contact points reach, so a body far above the ground costs one compare.
+    pub fn reaching(mut self, points_frd: &[V3]) -> Self {
+        self.reach_m = points_frd.iter().map(|p| p.norm()).fold(0.0, f64::max);
+        self
+    }
+
     /// Adds contact forces and torques of the body-frame points to the body; returns the total
-    /// normal force (positive when touching).
+    /// normal force (positive when touching). `points_frd` are those given to [`Contact::reaching`].
     pub fn apply(&self, body: &mut RigidBody, points_frd: &[V3]) -> f64 {
         let mut normal_total = 0.0;
         // Far above the ground no point can touch it.
-        let reach = points_frd.iter().map(|p| p.norm()).fold(0.0, f64::max);
-        if body.pos_ned_m.z + reach < 0.0 {
+        if body.pos_ned_m.z + self.reach_m < 0.0 {
             return 0.0;
         }
         for p in points_frd {

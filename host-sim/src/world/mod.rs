@@ -121,6 +121,8 @@ impl World {
         let dt = cfg.dt_s;
         let end_mass = Cables::end_mass_kg(&cfg.cable);
         let d = &cfg.drone;
+        let feet = d.feet_frd_m.map(V3::from);
+        let load_corners = cfg.load.corners_frd();
         let drone_body = RigidBody::new(d.mass_kg + end_mass, V3::from(d.inertia_kg_m2));
         let mut load = RigidBody::new(cfg.load.mass_kg + n as f64 * end_mass, V3::from(cfg.load.inertia_kg_m2));
         let load_attach = (0..n).map(|i| cfg.load.attachment_frd(i, n)).collect();
@@ -131,10 +133,10 @@ impl World {
             setpoint: TrajectorySetpoint::default(),
             armed: false,
             landed: true,
-            contact: Contact::new(&cfg.ground, drone_body.mass_kg, 4, cfg.gravity_m_s2),
+            contact: Contact::new(&cfg.ground, drone_body.mass_kg, 4, cfg.gravity_m_s2).reaching(&feet),
         };
         load.refresh_frames();
-        let load_contact = Contact::new(&cfg.ground, load.mass_kg, 4, cfg.gravity_m_s2);
+        let load_contact = Contact::new(&cfg.ground, load.mass_kg, 4, cfg.gravity_m_s2).reaching(&load_corners);
         let mut world = Self {
             dt_us: (dt * 1e6).round() as u64,
             steps: 0,
@@ -146,8 +148,8 @@ impl World {
             wind: air::Wind::new(&cfg.air, dt),
             sensors: sensors::Sensors::new(&cfg.sensors, n, cfg.cable.links, dt),
             rng: StdRng::seed_from_u64(cfg.seed),
-            feet: d.feet_frd_m.map(V3::from),
-            load_corners: cfg.load.corners_frd(),
+            feet,
+            load_corners,
             marker: cfg.load.marker_corners_frd(),
             load_acc_ned: V3::zeros(),
             cfg,

@@ -46,14 +46,8 @@ pub struct Cables {
     pub(crate) p_pos: Vec<V3>,
     pub(crate) p_vel: Vec<V3>,
     pub(crate) p_prev: Vec<V3>,
-    pub(crate) p_force: Vec<V3>,
-    // Per segment, index c * k + s.
-    pub(crate) dir: Vec<V3>,
-    pub(crate) lambda: Vec<f64>,
-    pub(crate) damp_impulse: Vec<f64>,
-    pub(crate) active: Vec<bool>,
-    pub(crate) taut_prev: Vec<bool>,
-    pub(crate) stretch_m: Vec<f64>,
+    /// Per segment, index c * k + s: one record each, so the solver's sweeps touch one slice.
+    pub(crate) segs: Vec<solver::Segment>,
     pub(crate) scratch: solver::Scratch,
     pub(crate) tensions: Vec<CableTension>,
 }
@@ -87,14 +81,8 @@ impl Cables {
             p_pos: vec![V3::zeros(); interior],
             p_vel: vec![V3::zeros(); interior],
             p_prev: vec![V3::zeros(); interior],
-            p_force: vec![V3::zeros(); interior],
-            dir: vec![V3::z(); n * k],
-            lambda: vec![0.0; n * k],
-            damp_impulse: vec![0.0; n * k],
-            active: vec![false; n * k],
-            taut_prev: vec![false; n * k],
-            stretch_m: vec![0.0; n * k],
-            scratch: solver::Scratch::new(n, k),
+            segs: vec![solver::Segment::default(); n * k],
+            scratch: solver::Scratch::new(n),
             tensions: vec![CableTension::default(); n],
         }
     }
@@ -173,8 +161,10 @@ impl Cables {
                 self.p_vel[idx] = V3::zeros();
             }
         }
-        self.lambda.iter_mut().for_each(|l| *l = 0.0);
-        self.taut_prev.iter_mut().for_each(|t| *t = false);
+        for seg in &mut self.segs {
+            seg.lambda = 0.0;
+            seg.taut_prev = false;
+        }
     }
 
     /// Gravity, drag and ground for the interior nodes, then free motion (symplectic Euler).
@@ -183,15 +173,23 @@ impl Cables {
             return;
         }
         let km1 = self.k - 1;
-        for c in 0..self.n {
+        let has_mass = self.node_mass_kg > 0.0;
+        let dv_gravity = gravity_m_s2 * dt_s;
+        let drag = density * self.node_drag;
+        let cables = self
+            .p_pos
+            .chunks_exact_mut(km1)
+            .zip(self.p_vel.chunks_exact_mut(km1))
+            .zip(self.p_prev.chunks_exact_mut(km1));
+        for ((pos, vel), prev_pos) in cables {
             for j in 0..km1 {
-                let i = c * km1 + j;
-                let mut v = self.p_vel[i];
-                if self.node_mass_kg > 0.0 {
-                    v += (self.p_force[i] / self.node_mass_kg + V3::new(0.0, 0.0, gravity_m_s2)) * dt_s;
+                let mut v = vel[j];
+                if has_mass {
+                    v.z += dv_gravity;
                     // Drag across the local tangent, semi-implicit so the lightest nodes stay stable.
-                    let prev = if j == 0 { self.p_pos[i] } else { self.p_pos[i - 1] };
-                    let next = if j + 1 == km1 { self.p_pos[i] } else { self.p_pos[i + 1] };
+                    // The neighbour before has moved already this step, the one after not yet.
+                    let prev = if j == 0 { pos[j] } else { pos[j - 1] };
+                    let next = if j + 1 == km1 { pos[j] } else { pos[j + 1] };
                     let rel = v - wind_ned;
                     if rel.norm_squared() > 1e-8 {
                         let t = next - prev;
@@ -201,33 +199,34 @@ impl Cables {
                         } else {
                             rel
                         };
-                        let c_drag = density * self.node_drag * perp.norm() / self.node_mass_kg;
+                        let c_drag = drag * perp.norm() / self.node_mass_kg;
                         v -= perp * (c_drag * dt_s / (1.0 + c_drag * dt_s));
                     }
                 }
-                self.p_force[i] = V3::zeros();
-                self.p_prev[i] = self.p_pos[i];
-                self.p_pos[i] += v * dt_s;
-                if ground && self.p_pos[i].z > 0.0 {
-                    self.p_pos[i].z = 0.0;
+                prev_pos[j] = pos[j];
+                let p = &mut pos[j];
+                *p += v * dt_s;
+                if ground && p.z > 0.0 {
+                    p.z = 0.0;
                 }
-                self.p_vel[i] = v;
+                vel[j] = v;
             }
         }
     }
 
     /// Velocities of the interior nodes from their corrected motion; nodes on the ground stick.
     pub(crate) fn finish_nodes(&mut self, dt_s: f64, ground: bool) {
-        for i in 0..self.p_pos.len() {
-            if ground && self.p_pos[i].z >= 0.0 {
-                self.p_pos[i].z = 0.0;
-                let mut v = (self.p_pos[i] - self.p_prev[i]) / dt_s;
+        let nodes = self.p_pos.iter_mut().zip(&mut self.p_vel).zip(&self.p_prev);
+        for ((p, vel), prev) in nodes {
+            if ground && p.z >= 0.0 {
+                p.z = 0.0;
+                let mut v = (*p - prev) / dt_s;
                 v.x *= 0.5;
                 v.y *= 0.5;
                 v.z = v.z.min(0.0);
-                self.p_vel[i] = v;
+                *vel = v;
             } else {
-                self.p_vel[i] = (self.p_pos[i] - self.p_prev[i]) / dt_s;
+                *vel = (*p - prev) / dt_s;
             }
         }
     }
@@ -242,11 +241,10 @@ impl Cables {
         if self.compliance == 0.0 {
             return 0.0;
         }
-        self.stretch_m
+        self.segs
             .iter()
-            .zip(&self.active)
-            .filter(|(_, a)| **a)
-            .map(|(s, _)| 0.5 * s.max(0.0).powi(2) / self.compliance)
+            .filter(|s| s.active)
+            .map(|s| 0.5 * s.stretch_m.max(0.0).powi(2) / self.compliance)
             .sum()
     }
 

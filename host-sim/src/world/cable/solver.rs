@@ -13,21 +13,56 @@
 use super::super::body::{RigidBody, V3};
 use super::Cables;
 
-/// Per-step buffers, sized once.
+/// One segment's linearisation, multipliers and solver state.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Segment {
+    /// Unit direction from the drone-side node to the load-side node (at the linearisation).
+    pub(crate) dir: V3,
+    /// Accumulated multiplier of the step (<= 0: tension only) and its last increment.
+    pub(crate) lambda: f64,
+    dlambda: f64,
+    /// Diagonal of `J W J^T + alpha/dt^2` and the coupling to the next segment (shared node).
+    base_diag: f64,
+    base_off: f64,
+    // Thomas sweep: modified super-diagonal, solutions for the right-hand side and the unit last row.
+    cprime: f64,
+    y: f64,
+    z: f64,
+    /// Violation `|p_b - p_a| - L` at the last iterate, m.
+    pub(crate) stretch_m: f64,
+    pub(crate) damp_impulse: f64,
+    pub(crate) active: bool,
+    pub(crate) taut_prev: bool,
+}
+
+impl Default for Segment {
+    fn default() -> Self {
+        Self {
+            dir: V3::z(),
+            lambda: 0.0,
+            dlambda: 0.0,
+            base_diag: 0.0,
+            base_off: 0.0,
+            cprime: 0.0,
+            y: 0.0,
+            z: 0.0,
+            stretch_m: 0.0,
+            damp_impulse: 0.0,
+            active: false,
+            taut_prev: false,
+        }
+    }
+}
+
+/// Per-cable and per-load buffers, sized once.
 #[derive(Debug, Clone)]
 pub struct Scratch {
-    base_diag: Vec<f64>,
-    base_off: Vec<f64>,
-    base_s: Vec<f64>,
-    diag: Vec<f64>,
-    off: Vec<f64>,
-    rhs: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-    cprime: Vec<f64>,
-    dlambda: Vec<f64>,
     r_drone: Vec<V3>,
     r_load: Vec<V3>,
+    /// Per cable at the load: lever arm cross direction, and the load's inverse inertia times it.
+    rn_load: Vec<V3>,
+    irn_load: Vec<V3>,
+    base_s: Vec<f64>,
     s_mat: Vec<f64>,
     m_mat: Vec<f64>,
     b: Vec<f64>,
@@ -35,20 +70,13 @@ pub struct Scratch {
 }
 
 impl Scratch {
-    pub fn new(n: usize, k: usize) -> Self {
+    pub fn new(n: usize) -> Self {
         Self {
-            base_diag: vec![0.0; n * k],
-            base_off: vec![0.0; n * k],
-            base_s: vec![0.0; n * n],
-            diag: vec![0.0; n * k],
-            off: vec![0.0; n * k],
-            rhs: vec![0.0; n * k],
-            y: vec![0.0; n * k],
-            z: vec![0.0; n * k],
-            cprime: vec![0.0; n * k],
-            dlambda: vec![0.0; n * k],
             r_drone: vec![V3::zeros(); n],
             r_load: vec![V3::zeros(); n],
+            rn_load: vec![V3::zeros(); n],
+            irn_load: vec![V3::zeros(); n],
+            base_s: vec![0.0; n * n],
             s_mat: vec![0.0; n * n],
             m_mat: vec![0.0; n * n],
             b: vec![0.0; n],
@@ -123,73 +151,78 @@ impl Cables {
         let coupled = !load.held && n > 1;
         // Every step starts from zero multipliers. (Warm-starting chains from the last step's
         // tensions converges faster in steady flight but diverges after snaps on light chains.)
-        self.lambda.iter_mut().for_each(|l| *l = 0.0);
+        for seg in &mut self.segs {
+            seg.lambda = 0.0;
+        }
+        let km1 = k - 1;
+        let near_m = -1e-3 * self.seg_len_m;
         for iteration in 0..iterations {
             if !shake && iteration > 0 {
                 self.linearize(drones, load, alpha_t, w_node, false);
             }
-            // Violations at the current iterate and the active set.
-            for (c, drone) in drones.iter().enumerate().take(n) {
+            let cables = self
+                .segs
+                .chunks_exact_mut(k)
+                .zip(drones.iter())
+                .zip(&self.load_attach_frd);
+            for (c, ((segs, drone), load_attach)) in cables.enumerate() {
+                let nodes = &self.p_pos[c * km1..(c + 1) * km1];
+                // Violations at the current iterate and the active set. A linearisation at the
+                // current iterate has just measured them.
+                let measured = !shake && iteration > 0;
                 let mut a = drone.corrected_offset(&self.drone_attach_frd).1;
-                for s in 0..k {
-                    let i = c * k + s;
-                    let b = if s + 1 == k {
-                        load.corrected_offset(&self.load_attach_frd[c]).1
+                let last_point = load.corrected_offset(load_attach).1;
+                for (s, seg) in segs.iter_mut().enumerate() {
+                    let cval = if measured {
+                        seg.stretch_m
                     } else {
-                        self.p_pos[c * (k - 1) + s]
+                        let b = if s == km1 { last_point } else { nodes[s] };
+                        let cval = (b - a).norm() - self.seg_len_m;
+                        a = b;
+                        seg.stretch_m = cval;
+                        cval
                     };
-                    let cval = (b - a).norm() - self.seg_len_m;
-                    self.stretch_m[i] = cval;
-                    let sc = &mut self.scratch;
                     // A segment that was taut last step stays in the system while it is within a
                     // hair of its length: its multiplier then settles it, instead of the active set
                     // flickering between iterations (the chain's light nodes make that costly).
-                    let near = cval > -1e-3 * self.seg_len_m && self.taut_prev[i];
-                    let active = sc.base_diag[i] > 1e-12 && (cval > 0.0 || self.lambda[i] < 0.0 || near);
-                    self.active[i] = active;
-                    if active {
-                        sc.diag[i] = sc.base_diag[i];
-                        sc.rhs[i] = -cval - alpha_t * self.lambda[i];
-                    } else {
-                        sc.diag[i] = 1.0;
-                        sc.rhs[i] = 0.0;
-                    }
-                    a = b;
+                    let near = cval > near_m && seg.taut_prev;
+                    seg.active = seg.base_diag > 1e-12 && (cval > 0.0 || seg.lambda < 0.0 || near);
                 }
-                for s in 0..k.saturating_sub(1) {
-                    let i = c * k + s;
-                    self.scratch.off[i] = if self.active[i] && self.active[i + 1] {
-                        self.scratch.base_off[i]
-                    } else {
-                        0.0
-                    };
-                }
-            }
-            // Thomas algorithm per cable for rhs (y) and the unit last row (z).
-            for c in 0..n {
-                let base = c * k;
-                let sc = &mut self.scratch;
-                let mut y_prev = 0.0;
-                let mut z_prev = 0.0;
+                // Thomas algorithm for the right-hand side (y) and the unit last row (z). Inactive
+                // rows are identity rows with a zero right-hand side and no coupling.
+                let (mut e_prev, mut cp_prev, mut y_prev) = (0.0, 0.0, 0.0);
                 for s in 0..k {
-                    let i = base + s;
-                    let (e_prev, cp_prev) = if s == 0 {
-                        (0.0, 0.0)
+                    let seg = segs[s];
+                    let (diag, rhs) = if seg.active {
+                        (seg.base_diag, -seg.stretch_m - alpha_t * seg.lambda)
                     } else {
-                        (sc.off[i - 1], sc.cprime[i - 1])
+                        (1.0, 0.0)
                     };
-                    let m = sc.diag[i] - e_prev * cp_prev;
-                    sc.cprime[i] = if s + 1 < k { sc.off[i] / m } else { 0.0 };
-                    let unit = if s + 1 == k { 1.0 } else { 0.0 };
-                    sc.y[i] = (sc.rhs[i] - e_prev * y_prev) / m;
-                    sc.z[i] = (unit - e_prev * z_prev) / m;
-                    y_prev = sc.y[i];
-                    z_prev = sc.z[i];
+                    let m = diag - e_prev * cp_prev;
+                    let y = (rhs - e_prev * y_prev) / m;
+                    if s < km1 {
+                        let off = if seg.active && segs[s + 1].active {
+                            seg.base_off
+                        } else {
+                            0.0
+                        };
+                        let cp = off / m;
+                        segs[s].cprime = cp;
+                        segs[s].y = y;
+                        (e_prev, cp_prev) = (off, cp);
+                    } else {
+                        // The unit right-hand side sits in the last row only.
+                        segs[s].cprime = 0.0;
+                        segs[s].y = y;
+                        segs[s].z = 1.0 / m;
+                    }
+                    y_prev = y;
                 }
-                for s in (0..k.saturating_sub(1)).rev() {
-                    let i = base + s;
-                    sc.y[i] -= sc.cprime[i] * sc.y[i + 1];
-                    sc.z[i] -= sc.cprime[i] * sc.z[i + 1];
+                let (mut y_next, mut z_next) = (segs[km1].y, segs[km1].z);
+                for seg in segs[..km1].iter_mut().rev() {
+                    seg.y -= seg.cprime * y_next;
+                    seg.z = -(seg.cprime * z_next);
+                    (y_next, z_next) = (seg.y, seg.z);
                 }
             }
             // The last segments' multipliers from the Schur complement on the load:
@@ -197,47 +230,46 @@ impl Cables {
             if coupled {
                 let sc = &mut self.scratch;
                 for c in 0..n {
-                    let ic = c * k + k - 1;
-                    let zinv = 1.0 / sc.z[ic];
-                    for c2 in 0..n {
-                        let ic2 = c2 * k + k - 1;
-                        let sv = if self.active[ic] && self.active[ic2] {
-                            sc.base_s[c * n + c2]
+                    let last = &self.segs[c * k + km1];
+                    let zinv = 1.0 / last.z;
+                    let row = c * n..(c + 1) * n;
+                    let s_row = &mut sc.s_mat[row.clone()];
+                    let m_row = &mut sc.m_mat[row.clone()];
+                    let base_row = &sc.base_s[row];
+                    for (c2, ((sv_out, m_out), base)) in
+                        s_row.iter_mut().zip(m_row.iter_mut()).zip(base_row).enumerate()
+                    {
+                        let sv = if last.active && self.segs[c2 * k + km1].active {
+                            *base
                         } else {
                             0.0
                         };
-                        sc.s_mat[c * n + c2] = sv;
-                        sc.m_mat[c * n + c2] = if c == c2 { zinv } else { sv };
+                        *sv_out = sv;
+                        *m_out = if c == c2 { zinv } else { sv };
                     }
-                    sc.b[c] = sc.y[ic] * zinv;
+                    sc.b[c] = last.y * zinv;
                 }
                 spd_solve(n, &mut sc.m_mat, &mut sc.b, &mut sc.x);
             }
-            for c in 0..n {
-                let sigma = if coupled {
-                    (0..n)
-                        .map(|c2| self.scratch.s_mat[c * n + c2] * self.scratch.x[c2])
-                        .sum()
+            for (c, segs) in self.segs.chunks_exact_mut(k).enumerate() {
+                let sigma: f64 = if coupled {
+                    let row = &self.scratch.s_mat[c * n..(c + 1) * n];
+                    row.iter().zip(&self.scratch.x).map(|(s, x)| s * x).sum()
                 } else {
                     0.0
                 };
-                for s in 0..k {
-                    let i = c * k + s;
-                    let dl = if self.active[i] {
-                        self.scratch.y[i] - self.scratch.z[i] * sigma
-                    } else {
-                        0.0
-                    };
+                for seg in segs.iter_mut() {
+                    let dl = if seg.active { seg.y - seg.z * sigma } else { 0.0 };
                     // Tension only: the accumulated multiplier stays <= 0.
-                    let new = (self.lambda[i] + dl).min(0.0);
-                    self.scratch.dlambda[i] = new - self.lambda[i];
-                    self.lambda[i] = new;
+                    let new = (seg.lambda + dl).min(0.0);
+                    seg.dlambda = new - seg.lambda;
+                    seg.lambda = new;
                 }
             }
             self.apply(drones, load, w_node);
         }
-        for i in 0..n * k {
-            self.taut_prev[i] = self.lambda[i] < 0.0;
+        for seg in &mut self.segs {
+            seg.taut_prev = seg.lambda < 0.0;
         }
         for d in drones.iter_mut() {
             d.commit();
@@ -249,6 +281,7 @@ impl Cables {
     /// (`at_start`) or at the current iterate.
     fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64, at_start: bool) {
         let (n, k) = (self.n, self.k);
+        let km1 = k - 1;
         // Lever arm and attachment position at the start of the step or at the current iterate.
         let frames = |b: &RigidBody, attach: &V3| {
             if at_start {
@@ -259,61 +292,70 @@ impl Cables {
             }
         };
         let load_inv_i = load.prev_inv_inertia_world;
-        for (c, drone) in drones.iter().enumerate().take(n) {
-            let drone_inv_i = drone.prev_inv_inertia_world;
-            let sc = &mut self.scratch;
+        let load_inv_m = load.inv_mass();
+        let nodes_all = if at_start { &self.p_prev } else { &self.p_pos };
+        let sc = &mut self.scratch;
+        let cables = self
+            .segs
+            .chunks_exact_mut(k)
+            .zip(drones.iter())
+            .zip(&self.load_attach_frd);
+        for (c, ((segs, drone), load_attach)) in cables.enumerate() {
+            let nodes = &nodes_all[c * km1..(c + 1) * km1];
             let (r_d, mut a) = frames(drone, &self.drone_attach_frd);
-            let (r_l, load_point) = frames(load, &self.load_attach_frd[c]);
+            let (r_l, load_point) = frames(load, load_attach);
             sc.r_drone[c] = r_d;
             sc.r_load[c] = r_l;
-            for s in 0..k {
-                let i = c * k + s;
-                let b = if s + 1 == k {
-                    load_point
-                } else if at_start {
-                    self.p_prev[c * (k - 1) + s]
-                } else {
-                    self.p_pos[c * (k - 1) + s]
-                };
+            let mut last_ok = false;
+            for (s, seg) in segs.iter_mut().enumerate() {
+                let b = if s == km1 { load_point } else { nodes[s] };
                 let d = b - a;
                 let len = d.norm();
+                if !at_start {
+                    seg.stretch_m = len - self.seg_len_m;
+                }
                 if len > 1e-9 {
                     let dir = d / len;
-                    self.dir[i] = dir;
+                    seg.dir = dir;
                     let wa = if s == 0 {
-                        body_w(drone, &drone_inv_i, &sc.r_drone[c], &dir)
+                        body_w(drone, &drone.prev_inv_inertia_world, &r_d, &dir)
                     } else {
                         w_node
                     };
-                    let wb = if s + 1 == k {
-                        body_w(load, &load_inv_i, &sc.r_load[c], &dir)
-                    } else {
-                        w_node
-                    };
-                    sc.base_diag[i] = wa + wb + alpha_t;
+                    // The load's share of the last segment is added below, with its lever terms.
+                    seg.base_diag = if s == km1 { wa } else { wa + w_node + alpha_t };
+                    last_ok = s == km1;
                 } else {
-                    sc.base_diag[i] = 0.0;
+                    seg.base_diag = 0.0;
                 }
                 a = b;
             }
-            for s in 0..k.saturating_sub(1) {
-                let i = c * k + s;
-                sc.base_off[i] = -w_node * self.dir[i].dot(&self.dir[i + 1]);
+            // The load end: n x (I^-1 (r x n)) serves both the diagonal and the Schur coupling.
+            let last = &mut segs[km1];
+            let rn = r_l.cross(&last.dir);
+            let irn = load_inv_i * rn;
+            sc.rn_load[c] = rn;
+            sc.irn_load[c] = irn;
+            if last_ok {
+                let wb = if load.held { 0.0 } else { load_inv_m + rn.dot(&irn) };
+                last.base_diag = last.base_diag + wb + alpha_t;
+            }
+            for s in 0..km1 {
+                let next_dir = segs[s + 1].dir;
+                let seg = &mut segs[s];
+                seg.base_off = -w_node * seg.dir.dot(&next_dir);
             }
         }
         if !load.held && n > 1 {
-            let inv_m = load.inv_mass();
             for c in 0..n {
-                let ic = c * k + k - 1;
+                let nc = self.segs[c * k + km1].dir;
+                let rn1 = sc.rn_load[c];
                 for c2 in 0..n {
-                    let ic2 = c2 * k + k - 1;
-                    let (nc, nc2) = (self.dir[ic], self.dir[ic2]);
-                    let rn1 = self.scratch.r_load[c].cross(&nc);
-                    let rn2 = self.scratch.r_load[c2].cross(&nc2);
-                    self.scratch.base_s[c * n + c2] = if c == c2 {
+                    let nc2 = self.segs[c2 * k + km1].dir;
+                    sc.base_s[c * n + c2] = if c == c2 {
                         0.0
                     } else {
-                        inv_m * nc.dot(&nc2) + rn1.dot(&(load_inv_i * rn2))
+                        load_inv_m * nc.dot(&nc2) + rn1.dot(&sc.irn_load[c2])
                     };
                 }
             }
@@ -322,32 +364,32 @@ impl Cables {
 
     /// Moves bodies and nodes by the multiplier increments of the last solve.
     fn apply(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, w_node: f64) {
-        let inv_i = |b: &RigidBody| b.prev_inv_inertia_world;
-        let (n, k) = (self.n, self.k);
+        let k = self.k;
+        let km1 = k - 1;
         let mut load_dx = V3::zeros();
         let mut load_dth = V3::zeros();
-        let load_inv_i = inv_i(load);
-        for (c, drone) in drones.iter_mut().enumerate().take(n) {
-            let base = c * k;
-            let dl0 = self.scratch.dlambda[base];
+        let load_inv_i = load.prev_inv_inertia_world;
+        let load_inv_m = load.inv_mass();
+        let cables = self.segs.chunks_exact(k).zip(drones.iter_mut());
+        for (c, (segs, drone)) in cables.enumerate() {
+            let dl0 = segs[0].dlambda;
             if dl0 != 0.0 && !drone.held {
-                let g = -self.dir[base];
+                let g = -segs[0].dir;
                 let r = self.scratch.r_drone[c];
                 let dx = g * (drone.inv_mass() * dl0);
-                let dth = inv_i(drone) * r.cross(&g) * dl0;
+                let dth = drone.prev_inv_inertia_world * r.cross(&g) * dl0;
                 drone.apply_correction(&dx, &dth);
             }
-            let il = base + k - 1;
-            let dll = self.scratch.dlambda[il];
+            let dll = segs[km1].dlambda;
             if dll != 0.0 && !load.held {
-                let g = self.dir[il];
-                load_dx += g * (load.inv_mass() * dll);
+                let g = segs[km1].dir;
+                load_dx += g * (load_inv_m * dll);
                 load_dth += load_inv_i * self.scratch.r_load[c].cross(&g) * dll;
             }
-            for j in 1..k {
-                let (sa, sb) = (base + j - 1, base + j);
-                let dx = (self.dir[sa] * self.scratch.dlambda[sa] - self.dir[sb] * self.scratch.dlambda[sb]) * w_node;
-                self.p_pos[c * (k - 1) + j - 1] += dx;
+            let nodes = &mut self.p_pos[c * km1..(c + 1) * km1];
+            for (node, pair) in nodes.iter_mut().zip(segs.windows(2)) {
+                let (sa, sb) = (&pair[0], &pair[1]);
+                *node += (sa.dir * sa.dlambda - sb.dir * sb.dlambda) * w_node;
             }
         }
         if load_dx != V3::zeros() || load_dth != V3::zeros() {
@@ -357,75 +399,108 @@ impl Cables {
 
     /// Implicit axial damping of elastic segments, then the tensions and end forces of the step.
     pub(crate) fn damp_and_report(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64) {
-        let (n, k) = (self.n, self.k);
+        let k = self.k;
+        let km1 = k - 1;
         let w_node = if k > 1 && self.node_mass_kg > 0.0 {
             1.0 / self.node_mass_kg
         } else {
             0.0
         };
         let damp = self.compliance > 0.0 && self.damping_ratio > 0.0;
-        for (c, drone) in drones.iter_mut().enumerate().take(n) {
+        // Interior segments all see the same mobility, so their damper is the same.
+        let c_of = |w: f64| 2.0 * self.damping_ratio * (1.0 / (self.compliance * w)).sqrt();
+        let w_interior = w_node + w_node;
+        let denom_interior = w_interior + 1.0 / (c_of(w_interior) * dt_s);
+        let cables = self.segs.chunks_exact_mut(k).zip(drones.iter_mut());
+        for (c, (segs, drone)) in cables.enumerate() {
+            if !damp {
+                for seg in segs.iter_mut() {
+                    seg.damp_impulse = 0.0;
+                }
+                continue;
+            }
+            let vel = &mut self.p_vel[c * km1..(c + 1) * km1];
             let r_d = drone.rot * self.drone_attach_frd;
             let r_l = load.rot * self.load_attach_frd[c];
-            for s in 0..k {
-                let i = c * k + s;
-                self.damp_impulse[i] = 0.0;
-                if !damp || !self.active[i] {
+            // The segments at the bodies, with their lever arms; interior ones are node to node.
+            let damp_end =
+                |s: usize, seg: &mut Segment, drone: &mut RigidBody, load: &mut RigidBody, vel: &mut [V3]| {
+                    seg.damp_impulse = 0.0;
+                    if !seg.active {
+                        return;
+                    }
+                    let dir = seg.dir;
+                    let (va, wa) = if s == 0 {
+                        (
+                            drone.point_velocity(&r_d),
+                            body_w(drone, &drone.inv_inertia_world, &r_d, &dir),
+                        )
+                    } else {
+                        (vel[s - 1], w_node)
+                    };
+                    let (vb, wb) = if s == km1 {
+                        (
+                            load.point_velocity(&r_l),
+                            body_w(load, &load.inv_inertia_world, &r_l, &dir),
+                        )
+                    } else {
+                        (vel[s], w_node)
+                    };
+                    let w = wa + wb;
+                    if w < 1e-12 {
+                        return;
+                    }
+                    let v_rel = (vb - va).dot(&dir);
+                    let p = -v_rel / (w + 1.0 / (c_of(w) * dt_s));
+                    seg.damp_impulse = p;
+                    // Impulse p along dir on b, -p on a.
+                    if s == 0 {
+                        apply_impulse(drone, &r_d, &(-dir * p));
+                    } else {
+                        vel[s - 1] -= dir * (p * w_node);
+                    }
+                    if s == km1 {
+                        apply_impulse(load, &r_l, &(dir * p));
+                    } else {
+                        vel[s] += dir * (p * w_node);
+                    }
+                };
+            // In order from the drone to the load: each impulse sees the previous ones.
+            let Some((first, rest)) = segs.split_first_mut() else {
+                continue;
+            };
+            damp_end(0, first, drone, load, vel);
+            let Some((last, interior)) = rest.split_last_mut() else {
+                continue;
+            };
+            for (j, seg) in interior.iter_mut().enumerate() {
+                seg.damp_impulse = 0.0;
+                if !seg.active || w_interior < 1e-12 {
                     continue;
                 }
-                let dir = self.dir[i];
-                let (va, wa) = if s == 0 {
-                    (
-                        drone.point_velocity(&r_d),
-                        body_w(drone, &drone.inv_inertia_world, &r_d, &dir),
-                    )
-                } else {
-                    (self.p_vel[c * (k - 1) + s - 1], w_node)
-                };
-                let (vb, wb) = if s + 1 == k {
-                    (
-                        load.point_velocity(&r_l),
-                        body_w(load, &load.inv_inertia_world, &r_l, &dir),
-                    )
-                } else {
-                    (self.p_vel[c * (k - 1) + s], w_node)
-                };
-                let w = wa + wb;
-                if w < 1e-12 {
-                    continue;
-                }
-                let c_s = 2.0 * self.damping_ratio * (1.0 / (self.compliance * w)).sqrt();
-                let v_rel = (vb - va).dot(&dir);
-                let p = -v_rel / (w + 1.0 / (c_s * dt_s));
-                self.damp_impulse[i] = p;
-                // Impulse p along dir on b, -p on a.
-                if s == 0 {
-                    apply_impulse(drone, &r_d, &(-dir * p));
-                } else {
-                    self.p_vel[c * (k - 1) + s - 1] -= dir * (p * w_node);
-                }
-                if s + 1 == k {
-                    apply_impulse(load, &r_l, &(dir * p));
-                } else {
-                    self.p_vel[c * (k - 1) + s] += dir * (p * w_node);
-                }
+                let dir = seg.dir;
+                let v_rel = (vel[j + 1] - vel[j]).dot(&dir);
+                let p = -v_rel / denom_interior;
+                seg.damp_impulse = p;
+                vel[j] -= dir * (p * w_node);
+                vel[j + 1] += dir * (p * w_node);
             }
+            damp_end(km1, last, drone, load, vel);
         }
-        for c in 0..n {
-            let t = |i: usize| (-self.lambda[i] / (dt_s * dt_s) - self.damp_impulse[i] / dt_s).max(0.0);
-            let (i0, il) = (c * k, c * k + k - 1);
-            let (t0, tl) = (
-                if self.active[i0] { t(i0) } else { 0.0 },
-                if self.active[il] { t(il) } else { 0.0 },
-            );
-            let f_drone = self.dir[i0] * t0;
-            let f_load = -self.dir[il] * tl;
-            self.tensions[c] = super::CableTension {
+        let dt2 = dt_s * dt_s;
+        for (segs, out) in self.segs.chunks_exact(k).zip(&mut self.tensions) {
+            let t = |seg: &Segment| (-seg.lambda / dt2 - seg.damp_impulse / dt_s).max(0.0);
+            let (first, last) = (&segs[0], &segs[km1]);
+            let t0 = if first.active { t(first) } else { 0.0 };
+            let tl = if last.active { t(last) } else { 0.0 };
+            let f_drone = first.dir * t0;
+            let f_load = -last.dir * tl;
+            *out = super::CableTension {
                 drone_end_n: t0,
                 load_end_n: tl,
                 force_on_drone_ned_n: [f_drone.x, f_drone.y, f_drone.z],
                 force_on_load_ned_n: [f_load.x, f_load.y, f_load.z],
-                taut: (0..k).any(|s| self.active[c * k + s] && t(c * k + s) > 0.0),
+                taut: segs.iter().any(|seg| seg.active && t(seg) > 0.0),
             };
         }
     }

@@ -65,8 +65,14 @@ pub fn project_marker(
         if !(0.0..=f64::from(cfg.width_px)).contains(&u) || !(0.0..=f64::from(cfg.height_px)).contains(&v) {
             return Err(Miss::OutOfView);
         }
+        // Cheap exact reject first: a cable segment whose bounding box is farther than the
+        // occlusion radius from the sight line's box cannot come closer than that to it.
+        let r = cfg.occlusion_radius_m;
+        let lo = cam_pos.inf(corner).add_scalar(-r);
+        let hi = cam_pos.sup(corner).add_scalar(r);
         for (a, b) in cables {
-            if segment_distance(cam_pos, corner, a, b) < cfg.occlusion_radius_m {
+            let apart = (0..3).any(|i| a[i].max(b[i]) < lo[i] || a[i].min(b[i]) > hi[i]);
+            if !apart && segment_distance(cam_pos, corner, a, b) < r {
                 return Err(Miss::Occluded);
             }
         }
