@@ -63,7 +63,12 @@ pub fn world_config(file: Option<&Path>, drones: u8) -> anyhow::Result<WorldConf
 pub fn serve(opts: &ServeOptions) -> anyhow::Result<()> {
     let cfg = world_config(opts.world.as_deref(), opts.drones)?;
     let world = World::new(cfg).context("building the world")?;
-    let key = opts.signing_key.as_deref().map(parse_signing_key).transpose().map_err(anyhow::Error::msg)?;
+    let key = opts
+        .signing_key
+        .as_deref()
+        .map(parse_signing_key)
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
     let mut links: Vec<Box<dyn Link>> = Vec::new();
     let mut symlinks = Vec::new();
     for i in 1..=opts.drones {
@@ -95,6 +100,11 @@ pub fn serve(opts: &ServeOptions) -> anyhow::Result<()> {
             v.set_signing_key(key);
         }
     }
+    // Before the vehicle lines: a harness may signal as soon as it has read them.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
+    }
     let mut out = std::io::stdout().lock();
     for i in 1..=opts.drones {
         let link = fleet.link(i).map(|l| l.describe()).unwrap_or_default();
@@ -103,10 +113,6 @@ pub fn serve(opts: &ServeOptions) -> anyhow::Result<()> {
     out.flush()?;
     drop(out);
 
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
-    }
     let lines = spawn_stdin_reader();
     let result = if opts.lockstep {
         run_lockstep(&mut fleet, &lines, &stop)
@@ -255,6 +261,8 @@ fn cpu_time_s() -> f64 {
 /// reads (discards) everything the autopilot sends.
 struct BenchClients {
     peers: Vec<crate::px4::MemoryPeer>,
+    /// Where each drone is sent: 1.5 m above its start, so the bench flies, load and all.
+    targets_ned_m: Vec<[f32; 3]>,
     encoder: crate::px4::frame::Encoder,
     next_us: u64,
     sent: u64,
@@ -263,7 +271,8 @@ struct BenchClients {
 impl BenchClients {
     fn pump(&mut self, now_us: u64) {
         use mavlink::dialects::common::{
-            HEARTBEAT_DATA, MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+            COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
+            SET_POSITION_TARGET_LOCAL_NED_DATA,
         };
         for p in &self.peers {
             p.discard();
@@ -274,18 +283,41 @@ impl BenchClients {
         self.next_us = now_us + 50_000;
         for (i, p) in self.peers.iter().enumerate() {
             let mut bytes = Vec::new();
-            if self.sent % 20 == 0 {
-                self.encoder.push(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), None, &mut bytes);
+            if self.sent.is_multiple_of(20) {
+                self.encoder
+                    .push(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), None, &mut bytes);
             }
+            // After 1.2 s of setpoints: arm, then OFFBOARD (retried each second until it holds).
+            if self.sent >= 24 && self.sent % 20 == 4 {
+                for (command, param2) in [
+                    (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0),
+                    (MavCmd::MAV_CMD_DO_SET_MODE, 6.0),
+                ] {
+                    let param1 = 1.0;
+                    let c = COMMAND_LONG_DATA {
+                        param1,
+                        param2,
+                        command,
+                        target_system: (i + 1) as u8,
+                        target_component: 1,
+                        ..COMMAND_LONG_DATA::default()
+                    };
+                    self.encoder.push(&MavMessage::COMMAND_LONG(c), None, &mut bytes);
+                }
+            }
+            let [x, y, z] = self.targets_ned_m[i];
             let sp = SET_POSITION_TARGET_LOCAL_NED_DATA {
-                z: -1.0,
+                x,
+                y,
+                z,
                 type_mask: PositionTargetTypemask::from_bits_truncate(2552),
                 target_system: (i + 1) as u8,
                 target_component: 1,
                 coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
                 ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
             };
-            self.encoder.push(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp), None, &mut bytes);
+            self.encoder
+                .push(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp), None, &mut bytes);
             p.write(&bytes);
         }
         self.sent += 1;
@@ -301,8 +333,15 @@ fn bench_fleet(drones: u8) -> anyhow::Result<(Fleet, BenchClients)> {
         links.push(Box::new(link));
         peers.push(peer);
     }
+    let targets_ned_m = (0..usize::from(drones))
+        .map(|i| {
+            let p = world.drone(i).pos_ned_m;
+            [p.x as f32, p.y as f32, p.z as f32 - 1.5]
+        })
+        .collect();
     let clients = BenchClients {
         peers,
+        targets_ned_m,
         encoder: crate::px4::frame::Encoder::new(255, 190),
         next_us: 0,
         sent: 0,
@@ -379,9 +418,31 @@ mod tests {
     }
 
     #[test]
+    fn bench_clients_arm_and_fly_every_vehicle_in_offboard() {
+        let (mut fleet, mut clients) = bench_fleet(3).unwrap();
+        let z0 = fleet.world().drone(0).pos_ned_m.z;
+        while fleet.time_us() < 6_000_000 {
+            clients.pump(fleet.time_us());
+            fleet.tick();
+        }
+        for id in 1..=3 {
+            let c = &fleet.vehicle(id).unwrap().commander;
+            assert!(c.armed(), "vehicle {id} armed");
+            assert_eq!(
+                c.nav_state(),
+                slung_proto::msg::VehicleStatus::NAVIGATION_STATE_OFFBOARD
+            );
+        }
+        assert!(fleet.world().drone(0).pos_ned_m.z < z0 - 1.0, "drone 1 climbed");
+    }
+
+    #[test]
     fn control_lines_step_time_and_flip_the_rc_switch() {
         let (mut fleet, _clients) = bench_fleet(1).unwrap();
-        assert!(matches!(control(&mut fleet, "step 0.1", true).unwrap(), Control::Continue));
+        assert!(matches!(
+            control(&mut fleet, "step 0.1", true).unwrap(),
+            Control::Continue
+        ));
         assert_eq!(fleet.time_us(), 100_000);
         // Without an offboard stream the switch back to OFFBOARD changes nothing.
         control(&mut fleet, "rc 1 offboard", true).unwrap();

@@ -32,7 +32,10 @@ fn serve_prints_one_line_per_vehicle_links_ptys_and_steps_in_lockstep() {
         assert_eq!((v["vehicle"].as_u64(), v["sysid"].as_u64()), (Some(i), Some(i)));
         let link = v["link"].as_str().unwrap();
         assert!(link.starts_with("/dev/pts/"), "{link}");
-        assert_eq!(std::fs::read_link(dir.join(format!("vehicle{i}"))).unwrap().to_str(), Some(link));
+        assert_eq!(
+            std::fs::read_link(dir.join(format!("vehicle{i}"))).unwrap().to_str(),
+            Some(link)
+        );
     }
     writeln!(stdin, "step 0.5").unwrap();
     assert_eq!(lines.next().unwrap().unwrap(), "ok 500000");
@@ -72,7 +75,11 @@ fn bad_world_file_is_a_clear_error() {
     let dir = temp_dir("badworld");
     let path = dir.join("world.toml");
     std::fs::write(&path, "[world]\ncable_length_m = \"long\"\n").unwrap();
-    let out = sim().args(["serve", "--drones", "1", "--udp", "47200", "--world"]).arg(&path).output().unwrap();
+    let out = sim()
+        .args(["serve", "--drones", "1", "--udp", "47200", "--world"])
+        .arg(&path)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("world.toml") && err.contains("cable_length_m"), "{err}");

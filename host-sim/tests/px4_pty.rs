@@ -94,16 +94,18 @@ impl Client {
             && now_us >= self.next_setpoint_us
         {
             self.next_setpoint_us = now_us + 50_000;
-            self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                x,
-                y,
-                z,
-                type_mask: PositionTargetTypemask::from_bits_truncate(2552),
-                target_system: 1,
-                target_component: 1,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-            }));
+            self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+                SET_POSITION_TARGET_LOCAL_NED_DATA {
+                    x,
+                    y,
+                    z,
+                    type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+                    target_system: 1,
+                    target_component: 1,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                    ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+                },
+            ));
         }
         self.receive(now_us);
     }
@@ -120,7 +122,10 @@ impl Client {
 
     fn last_heartbeat(&self) -> Option<(u32, bool)> {
         self.log.iter().rev().find_map(|(_, m)| match m {
-            MavMessage::HEARTBEAT(h) => Some((h.custom_mode, h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))),
+            MavMessage::HEARTBEAT(h) => Some((
+                h.custom_mode,
+                h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+            )),
             _ => None,
         })
     }
@@ -140,7 +145,8 @@ struct Rig {
 
 impl Rig {
     fn new() -> Self {
-        let scenario = Scenario::from_toml_str("[mission]\ndrones = 1\n[world]\nload_mass_kg = 0.2\n", "px4_pty.rs").unwrap();
+        let scenario =
+            Scenario::from_toml_str("[mission]\ndrones = 1\n[world]\nload_mass_kg = 0.2\n", "px4_pty.rs").unwrap();
         let world = World::new(WorldConfig::from_scenario(&scenario)).unwrap();
         let link = PtyLink::open().unwrap();
         let client = Client::open(link.slave_path());
@@ -215,7 +221,10 @@ fn arm_takeoff_offboard_land_over_a_pty() {
     let start = rig.client.last_position().unwrap();
     assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     assert_eq!(
-        rig.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN]),
+        rig.command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN]
+        ),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
     // MIS_TAKEOFF_ALT 2.5 m, then PX4 holds (AUTO.LOITER).
@@ -239,7 +248,10 @@ fn arm_takeoff_offboard_land_over_a_pty() {
     // Landed, then auto-disarmed after COM_DISARM_LAND.
     assert!(rig.run_until(20.0, |c| c.last_heartbeat() == Some((AUTO_LAND, false))));
     let p = rig.client.last_position().unwrap();
-    assert!((p[2] - start[2]).abs() < 0.1 && near(p, [target[0], target[1], p[2]], 0.3), "landed at {p:?}");
+    assert!(
+        (p[2] - start[2]).abs() < 0.1 && near(p, [target[0], target[1], p[2]], 0.3),
+        "landed at {p:?}"
+    );
 }
 
 #[test]
@@ -270,7 +282,10 @@ fn every_refusal_has_px4s_result() {
         ..COMMAND_INT_DATA::default()
     }));
     assert!(rig.run_until(1.0, |c| c.acks(MavCmd::MAV_CMD_DO_SET_SERVO).len() == 2));
-    assert_eq!(rig.client.acks(MavCmd::MAV_CMD_DO_SET_SERVO)[1], MavResult::MAV_RESULT_UNSUPPORTED);
+    assert_eq!(
+        rig.client.acks(MavCmd::MAV_CMD_DO_SET_SERVO)[1],
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
     // A message it cannot send.
     assert_eq!(
         rig.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [9999.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -294,8 +309,12 @@ fn set_param(rig: &mut Rig, name: &str, value: f32, param_type: MavParamType) {
         param_id: name.into(),
         param_type,
     }));
-    assert!(rig.run_until(1.0, |c| c.log.iter().any(|(_, m)| matches!(m,
-        MavMessage::PARAM_VALUE(p) if p.param_id.to_str().unwrap() == name && p.param_value == encoded))));
+    assert!(rig.run_until(1.0, |c| {
+        c.log.iter().any(|(_, m)| {
+            matches!(m,
+        MavMessage::PARAM_VALUE(p) if p.param_id.to_str().unwrap() == name && p.param_value == encoded)
+        })
+    }));
 }
 
 #[test]
@@ -305,7 +324,10 @@ fn offboard_loss_triggers_com_obl_rc_act_after_com_of_loss_t() {
     set_param(&mut rig, "COM_OBL_RC_ACT", 4.0, MavParamType::MAV_PARAM_TYPE_INT32);
     // Heartbeat at 100 Hz to see the moment of the switch.
     assert_eq!(
-        rig.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [0.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        rig.command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [0.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
     let start = rig.client.last_position().unwrap();
@@ -325,7 +347,10 @@ fn offboard_loss_triggers_com_obl_rc_act_after_com_of_loss_t() {
         .unwrap();
     let after_s = (switched_us - last_setpoint_us) as f64 * 1e-6;
     // COM_OF_LOSS_T plus at most a tick, the heartbeat interval and the pty hop.
-    assert!((0.5..0.55).contains(&after_s), "failsafe {after_s} s after the last setpoint");
+    assert!(
+        (0.5..0.55).contains(&after_s),
+        "failsafe {after_s} s after the last setpoint"
+    );
 }
 
 #[test]
@@ -382,8 +407,20 @@ fn onboard_streams_arrive_at_px4_default_rates() {
             .count() as f64
             / 3.5
     };
-    for (id, hz) in [(0, 1.0), (1, 5.0), (31, 50.0), (32, 30.0), (105, 50.0), (111, 10.0), (245, 5.0), (331, 30.0)] {
+    for (id, hz) in [
+        (0, 1.0),
+        (1, 5.0),
+        (31, 50.0),
+        (32, 30.0),
+        (105, 50.0),
+        (111, 10.0),
+        (245, 5.0),
+        (331, 30.0),
+    ] {
         let got = count(id);
-        assert!((got - hz).abs() <= 0.1 * hz + 0.3, "message {id}: {got} Hz, PX4 sends {hz} Hz");
+        assert!(
+            (got - hz).abs() <= 0.1 * hz + 0.3,
+            "message {id}: {got} Hz, PX4 sends {hz} Hz"
+        );
     }
 }

@@ -1,9 +1,15 @@
 //! ULog read throughput on PX4's sample.ulg: the whole file parsed and every topic decoded.
 //! Compare with `python proto/benches/ulog_read_pyulog.py` (pyulog on the same file).
+//!
+//! On a loaded machine wall time is noisy; `ULOG_READ_CPU_RUNS=200 cargo bench -p slung-proto
+//! --bench ulog_read` instead reads the file that many times and prints the mean on-CPU time per
+//! read (user + system, from Linux's `/proc/thread-self/schedstat`), the figure the pyulog script
+//! gives as `cpu_mean_s`.
 
 use std::hint::black_box;
+use std::time::Instant;
 
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group};
 use slung_proto::ulog::file::UlogFile;
 use slung_proto::ulog::stream::StreamParser;
 
@@ -42,5 +48,37 @@ fn ulog_read(c: &mut Criterion) {
     group.finish();
 }
 
+/// Nanoseconds this thread has run on a CPU (Linux), if the kernel tells.
+fn thread_cpu_ns() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    stat.split_whitespace().next()?.parse().ok()
+}
+
+/// `runs` reads of sample.ulg as in `open_sample_ulg`, timed by CPU and wall clock; prints JSON.
+fn cpu_report(runs: u32) {
+    let runs = runs.max(1);
+    black_box(UlogFile::open(SAMPLE).expect("sample.ulg reads"));
+    let (cpu0, wall0) = (thread_cpu_ns(), Instant::now());
+    for _ in 0..runs {
+        black_box(UlogFile::open(black_box(SAMPLE)).expect("sample.ulg reads"));
+    }
+    let wall_s = wall0.elapsed().as_secs_f64() / f64::from(runs);
+    let cpu_s = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => format!("{}", (b - a) as f64 * 1e-9 / f64::from(runs)),
+        _ => String::from("null"),
+    };
+    println!(
+        r#"{{"tool": "slung-proto", "file": "{SAMPLE}", "runs": {runs}, "cpu_mean_s": {cpu_s}, "wall_mean_s": {wall_s}}}"#
+    );
+}
+
 criterion_group!(benches, ulog_read);
-criterion_main!(benches);
+
+fn main() {
+    if let Some(runs) = std::env::var("ULOG_READ_CPU_RUNS").ok().and_then(|v| v.parse().ok()) {
+        cpu_report(runs);
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Times pyulog reading PX4's sample.ulg (the file read and every topic decoded), the reference
-for the criterion bench `cargo bench -p slung-proto --bench ulog_read`. Prints JSON."""
+for the criterion bench `cargo bench -p slung-proto --bench ulog_read`. Prints JSON with wall
+and on-CPU (process_time) figures per read. Usage: ulog_read_pyulog.py [path] [runs]"""
 
 import json
 import os
@@ -18,9 +19,11 @@ def main():
     runs = int(sys.argv[2]) if len(sys.argv) > 2 else 15
     size = os.path.getsize(path)
     times = []
+    cpu = []
     for _ in range(runs):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         log = pyulog.ULog(path)
+        cpu.append(time.process_time() - cpu_start)
         times.append(time.perf_counter() - start)
     best = min(times)
     print(json.dumps({
@@ -32,6 +35,10 @@ def main():
         "runs": runs,
         "best_s": best,
         "median_s": sorted(times)[len(times) // 2],
+        # On-CPU time (user + system) per read: comparable on a loaded machine, as the
+        # criterion bench's ULOG_READ_CPU_RUNS mode reports it.
+        "cpu_mean_s": sum(cpu) / runs,
+        "cpu_median_s": sorted(cpu)[runs // 2],
         "throughput_mib_s": size / best / (1 << 20),
     }))
 

@@ -5,7 +5,9 @@ import json
 import sys
 
 from mavsdk import System
-from mavsdk.offboard import PositionNedYaw
+import os
+
+from mavsdk.offboard import OffboardError, PositionNedYaw
 
 
 async def wait_near(drone, target, tol_m=0.3):
@@ -27,10 +29,15 @@ async def fly(udp_port, grpc_port):
         break
     x0, y0, z0 = start.north_m, start.east_m, start.down_m
     await drone.action.arm()
-    await drone.offboard.set_position_ned(PositionNedYaw(x0, y0, z0 - 3.0, 0.0))
-    # PX4 wants the setpoint stream running for about a second before OFFBOARD.
-    await asyncio.sleep(1.5)
-    await drone.offboard.start()
+    # The emulator (DESIGN.md) takes OFFBOARD only after ~1 s of setpoints; MAVSDK stops its
+    # stream when the vehicle is not in OFFBOARD 3 s after start(), so start() is retried.
+    for attempt in range(6):
+        await drone.offboard.set_position_ned(PositionNedYaw(x0, y0, z0 - 3.0, 0.0))
+        try:
+            await drone.offboard.start()
+            break
+        except OffboardError:
+            await asyncio.sleep(1.2)
     reached = []
     for dx, dy in [(0, 0), (4, 0), (4, 4), (0, 4), (0, 0)]:
         target = (x0 + dx, y0 + dy, z0 - 3.0)
@@ -56,4 +63,10 @@ async def main():
     print(json.dumps(summary), flush=True)
 
 
-asyncio.run(main())
+try:
+    asyncio.run(main())
+except BaseException as e:  # noqa: BLE001 - report and exit; mavsdk's threads would keep us alive
+    print(f"px4_mavsdk_square: {e!r}", file=sys.stderr, flush=True)
+    os._exit(1)
+# mavsdk_server's gRPC threads can keep the interpreter from exiting.
+os._exit(0)

@@ -35,14 +35,20 @@ fn script(name: &str) -> String {
 }
 
 fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+    UdpSocket::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
 }
 
 #[test]
 fn pymavlink_reads_every_onboard_stream_at_its_rate_over_a_pty() {
     let link = PtyLink::open().expect("pty");
     let path = link.slave_path().display().to_string();
-    let out = serve_while(Box::new(link), || run_python(&script("px4_pymavlink_streams.py"), &[&path, "4"]));
+    let out = serve_while(Box::new(link), || {
+        run_python(&script("px4_pymavlink_streams.py"), &[&path, "4"])
+    });
     let v: Value = serde_json::from_str(out.trim()).expect("script prints JSON");
     assert_eq!(v["sysid"], 1);
     assert_eq!(v["autopilot"], 12, "MAV_AUTOPILOT_PX4");
@@ -60,7 +66,10 @@ fn pymavlink_reads_every_onboard_stream_at_its_rate_over_a_pty() {
         ("EXTENDED_SYS_STATE", 5.0),
     ] {
         let got = v["rates"][name].as_f64().unwrap_or(0.0);
-        assert!((got - hz).abs() <= 0.15 * hz + 0.5, "{name}: {got:.1} Hz, PX4 streams {hz} Hz ({v})");
+        assert!(
+            (got - hz).abs() <= 0.15 * hz + 0.5,
+            "{name}: {got:.1} Hz, PX4 streams {hz} Hz ({v})"
+        );
     }
 }
 
@@ -77,11 +86,20 @@ fn mavsdk_flies_a_4_m_square_at_3_m_over_udp_and_lands() {
     let start = xyz(&v["start"]);
     let reached: Vec<[f64; 3]> = v["reached"].as_array().unwrap().iter().map(xyz).collect();
     assert_eq!(reached.len(), 5);
-    for (p, (dx, dy)) in reached.iter().zip([(0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (0.0, 4.0), (0.0, 0.0)]) {
+    for (p, (dx, dy)) in reached
+        .iter()
+        .zip([(0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (0.0, 4.0), (0.0, 0.0)])
+    {
         let want = [start[0] + dx, start[1] + dy, start[2] - 3.0];
-        assert!(p.iter().zip(want).all(|(a, b)| (a - b).abs() < 0.35), "reached {p:?}, wanted {want:?}");
+        assert!(
+            p.iter().zip(want).all(|(a, b)| (a - b).abs() < 0.35),
+            "reached {p:?}, wanted {want:?}"
+        );
     }
     assert_eq!(v["mode_in_square"], "OFFBOARD");
     let end = xyz(&v["end"]);
-    assert!((end[2] - start[2]).abs() < 0.15, "landed at {end:?}, took off from {start:?}");
+    assert!(
+        (end[2] - start[2]).abs() < 0.15,
+        "landed at {end:?}, took off from {start:?}"
+    );
 }

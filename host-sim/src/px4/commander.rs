@@ -5,11 +5,11 @@
 //! Sans-I/O: the caller feeds commands, offboard setpoints and the vehicle's state with the time,
 //! and takes out `VehicleStatus`, `VehicleLandDetected` and the `TrajectorySetpoint` to fly.
 
+use slung_proto::mavlink_map::{Px4Mode, nav_state_from_px4_mode};
 use slung_proto::msg::{
     BatteryStatus, OffboardControlMode, TrajectorySetpoint, VehicleCommand as Cmd, VehicleCommandAck as Ack,
     VehicleLandDetected, VehicleStatus as Vs,
 };
-use slung_proto::mavlink_map::{Px4Mode, nav_state_from_px4_mode};
 
 use super::params::Params;
 
@@ -128,7 +128,8 @@ impl Commander {
     pub fn offboard_available(&self, now_us: u64) -> bool {
         match self.last_setpoint_us {
             Some(last) => {
-                now_us.saturating_sub(last) <= STREAM_GAP_US && last.saturating_sub(self.stream_start_us) >= STREAM_MIN_US
+                now_us.saturating_sub(last) <= STREAM_GAP_US
+                    && last.saturating_sub(self.stream_start_us) >= STREAM_MIN_US
             }
             None => false,
         }
@@ -136,7 +137,9 @@ impl Commander {
 
     /// An offboard setpoint arrived (SET_POSITION_TARGET_LOCAL_NED or SET_ATTITUDE_TARGET).
     pub fn offboard_setpoint(&mut self, setpoint: TrajectorySetpoint, mode: OffboardControlMode, now_us: u64) {
-        let gap = self.last_setpoint_us.is_none_or(|last| now_us.saturating_sub(last) > STREAM_GAP_US);
+        let gap = self
+            .last_setpoint_us
+            .is_none_or(|last| now_us.saturating_sub(last) > STREAM_GAP_US);
         if gap {
             self.stream_start_us = now_us;
         }
@@ -366,7 +369,10 @@ impl Commander {
         let (timeout_s, reason) = if self.took_off {
             (params.f32("COM_DISARM_LAND"), Vs::ARM_DISARM_REASON_AUTO_DISARM_LAND)
         } else {
-            (params.f32("COM_DISARM_PRFLT"), Vs::ARM_DISARM_REASON_AUTO_DISARM_PREFLIGHT)
+            (
+                params.f32("COM_DISARM_PRFLT"),
+                Vs::ARM_DISARM_REASON_AUTO_DISARM_PREFLIGHT,
+            )
         };
         if timeout_s > 0.0 && now_us.saturating_sub(since) as f32 * 1e-6 >= timeout_s {
             self.disarm(true, reason, now_us);
@@ -385,7 +391,13 @@ impl Commander {
         }
         // 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm.
         // The manual modes need RC; without it PX4 falls back to Hold.
-        let manual = |s| if self.rc_connected { s } else { Vs::NAVIGATION_STATE_AUTO_LOITER };
+        let manual = |s| {
+            if self.rc_connected {
+                s
+            } else {
+                Vs::NAVIGATION_STATE_AUTO_LOITER
+            }
+        };
         let action = params.i32("COM_OBL_RC_ACT");
         let target = match action {
             0 => manual(Vs::NAVIGATION_STATE_POSCTL),
@@ -549,7 +561,14 @@ mod tests {
                 position: [0.0, 0.0, -1.0],
                 ..TrajectorySetpoint::default()
             };
-            c.offboard_setpoint(sp, OffboardControlMode { position: true, ..Default::default() }, t);
+            c.offboard_setpoint(
+                sp,
+                OffboardControlMode {
+                    position: true,
+                    ..Default::default()
+                },
+                t,
+            );
             t += every_us;
         }
     }
@@ -560,9 +579,18 @@ mod tests {
         let mut c = Commander::new(1);
         c.update(1_000_000, &ground(), &p);
         let arm = command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0);
-        assert_eq!(c.handle_command(&arm, 1_000_000, &ground(), &p), Ack::VEHICLE_CMD_RESULT_ACCEPTED);
-        assert_eq!(c.handle_command(&arm, 1_100_000, &ground(), &p), Ack::VEHICLE_CMD_RESULT_ACCEPTED);
-        let air = VehicleState { on_ground: false, ..ground() };
+        assert_eq!(
+            c.handle_command(&arm, 1_000_000, &ground(), &p),
+            Ack::VEHICLE_CMD_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            c.handle_command(&arm, 1_100_000, &ground(), &p),
+            Ack::VEHICLE_CMD_RESULT_ACCEPTED
+        );
+        let air = VehicleState {
+            on_ground: false,
+            ..ground()
+        };
         c.update(1_200_000, &air, &p);
         let disarm = command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, 0.0);
         assert_eq!(
@@ -570,7 +598,10 @@ mod tests {
             Ack::VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED
         );
         let forced = command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0, 0.0);
-        assert_eq!(c.handle_command(&forced, 1_200_000, &air, &p), Ack::VEHICLE_CMD_RESULT_ACCEPTED);
+        assert_eq!(
+            c.handle_command(&forced, 1_200_000, &air, &p),
+            Ack::VEHICLE_CMD_RESULT_ACCEPTED
+        );
         assert!(!c.armed());
     }
 
@@ -600,7 +631,12 @@ mod tests {
         let p = params();
         let mut c = Commander::new(1);
         stream(&mut c, 0, 1_500_000, 50_000);
-        c.handle_command(&command(Cmd::VEHICLE_CMD_DO_SET_MODE, 1.0, 6.0, 0.0), 1_500_000, &ground(), &p);
+        c.handle_command(
+            &command(Cmd::VEHICLE_CMD_DO_SET_MODE, 1.0, 6.0, 0.0),
+            1_500_000,
+            &ground(),
+            &p,
+        );
         c.update(2_400_000, &ground(), &p);
         assert_eq!(c.nav_state(), Vs::NAVIGATION_STATE_OFFBOARD);
         c.update(2_510_000, &ground(), &p);
@@ -622,12 +658,23 @@ mod tests {
     fn termination_refuses_arming_and_modes() {
         let p = params();
         let mut c = Commander::new(1);
-        c.handle_command(&command(Cmd::VEHICLE_CMD_DO_FLIGHTTERMINATION, 1.0, 0.0, 0.0), 0, &ground(), &p);
+        c.handle_command(
+            &command(Cmd::VEHICLE_CMD_DO_FLIGHTTERMINATION, 1.0, 0.0, 0.0),
+            0,
+            &ground(),
+            &p,
+        );
         assert_eq!(c.nav_state(), Vs::NAVIGATION_STATE_TERMINATION);
         let arm = command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0);
-        assert_eq!(c.handle_command(&arm, 0, &ground(), &p), Ack::VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED);
+        assert_eq!(
+            c.handle_command(&arm, 0, &ground(), &p),
+            Ack::VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED
+        );
         let land = command(Cmd::VEHICLE_CMD_NAV_LAND, 0.0, 0.0, 0.0);
-        assert_eq!(c.handle_command(&land, 0, &ground(), &p), Ack::VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED);
+        assert_eq!(
+            c.handle_command(&land, 0, &ground(), &p),
+            Ack::VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED
+        );
     }
 
     #[test]
@@ -635,11 +682,19 @@ mod tests {
         let p = params();
         let mut c = Commander::new(1);
         c.update(1_000_000, &ground(), &p);
-        c.handle_command(&command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0), 1_000_000, &ground(), &p);
+        c.handle_command(
+            &command(Cmd::VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0),
+            1_000_000,
+            &ground(),
+            &p,
+        );
         c.update(10_900_000, &ground(), &p);
         assert!(c.armed());
         c.update(11_000_000, &ground(), &p);
         assert!(!c.armed());
-        assert_eq!(c.status.latest_disarming_reason, Vs::ARM_DISARM_REASON_AUTO_DISARM_PREFLIGHT);
+        assert_eq!(
+            c.status.latest_disarming_reason,
+            Vs::ARM_DISARM_REASON_AUTO_DISARM_PREFLIGHT
+        );
     }
 }

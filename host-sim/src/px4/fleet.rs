@@ -44,7 +44,10 @@ impl Fleet {
     pub fn new(world: World, links: Vec<Box<dyn Link>>) -> Result<Self, FleetError> {
         let n = world.drone_count();
         if links.len() != n {
-            return Err(FleetError::LinkCount { drones: n, links: links.len() });
+            return Err(FleetError::LinkCount {
+                drones: n,
+                links: links.len(),
+            });
         }
         if n > 255 {
             return Err(FleetError::TooMany(n));
@@ -100,12 +103,17 @@ impl Fleet {
     }
 
     pub fn link(&self, system_id: u8) -> Option<&dyn Link> {
-        self.links.get(usize::from(system_id).checked_sub(1)?).map(|l| l.as_ref())
+        self.links
+            .get(usize::from(system_id).checked_sub(1)?)
+            .map(|l| l.as_ref())
     }
 
     /// The simulated pilot flips vehicle `system_id`'s RC mode switch; returns whether its mode changed.
     pub fn rc_switch(&mut self, system_id: u8, to: RcSwitch) -> bool {
-        let Some(i) = usize::from(system_id).checked_sub(1).filter(|i| *i < self.vehicles.len()) else {
+        let Some(i) = usize::from(system_id)
+            .checked_sub(1)
+            .filter(|i| *i < self.vehicles.len())
+        else {
             return false;
         };
         let snap = self.snapshot(i);
@@ -165,7 +173,10 @@ impl Fleet {
         self.time_us += TICK_US;
         self.world.run_until(self.time_us as f64 * 1e-6);
         for o in self.world.outputs_mut().odometry.drain() {
-            if let Some(slot) = usize::from(o.drone).checked_sub(1).and_then(|i| self.odometry.get_mut(i)) {
+            if let Some(slot) = usize::from(o.drone)
+                .checked_sub(1)
+                .and_then(|i| self.odometry.get_mut(i))
+            {
                 *slot = Some(o);
             }
         }

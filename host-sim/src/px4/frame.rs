@@ -4,7 +4,9 @@
 //! frames at once) and take out the messages whose checksum (and, with a key, signature) holds.
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig, SigningData};
+use mavlink::{
+    MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig, SigningData,
+};
 
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
@@ -74,7 +76,7 @@ impl FrameDecoder {
                 Step::Frame(len, received) => {
                     start += len;
                     if let Some(r) = received {
-                        out.push(r);
+                        out.push(*r);
                     }
                 }
             }
@@ -146,14 +148,20 @@ impl FrameDecoder {
         Step::Frame(total, self.received(parsed, system_id, raw.component_id(), signed))
     }
 
-    fn received<E>(&mut self, parsed: Result<MavMessage, E>, system_id: u8, component_id: u8, signed: bool) -> Option<Received> {
+    fn received<E>(
+        &mut self,
+        parsed: Result<MavMessage, E>,
+        system_id: u8,
+        component_id: u8,
+        signed: bool,
+    ) -> Option<Box<Received>> {
         match parsed {
-            Ok(message) => Some(Received {
+            Ok(message) => Some(Box::new(Received {
                 system_id,
                 component_id,
                 signed,
                 message,
-            }),
+            })),
             Err(_) => {
                 self.drops.unknown_message += 1;
                 None
@@ -165,7 +173,7 @@ impl FrameDecoder {
 enum Step {
     NeedMore,
     Skip,
-    Frame(usize, Option<Received>),
+    Frame(usize, Option<Box<Received>>),
 }
 
 /// Serialises messages as one MAVLink 2 component (sequence numbers, optional signing).

@@ -260,7 +260,11 @@ mod tests {
         assert_eq!(link.recv(&mut buf), 0);
         assert!(!link.connected(), "EIO while nobody has the slave open");
         for round in 0..2u8 {
-            let mut slave = std::fs::OpenOptions::new().read(true).write(true).open(link.slave_path()).unwrap();
+            let mut slave = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .open(link.slave_path())
+                .unwrap();
             slave.write_all(&[round, 0xFD]).unwrap();
             let mut got = Vec::new();
             for _ in 0..200 {

@@ -37,30 +37,102 @@ impl Params {
         let c = controller;
         let f = |v: f64| Float(v as f32);
         let mut list = vec![
-            Param { name: "BAT_CRIT_THR", value: Float(0.07) },
-            Param { name: "BAT_LOW_THR", value: Float(0.15) },
-            Param { name: "COM_DISARM_LAND", value: Float(2.0) },
-            Param { name: "COM_DISARM_PRFLT", value: Float(10.0) },
-            Param { name: "COM_OBL_RC_ACT", value: Int(0) },
-            Param { name: "COM_OF_LOSS_T", value: Float(1.0) },
-            Param { name: "MAV_SYS_ID", value: Int(i32::from(system_id)) },
-            Param { name: "MIS_TAKEOFF_ALT", value: Float(2.5) },
-            Param { name: "MPC_LAND_SPEED", value: Float(0.7) },
-            Param { name: "MPC_THR_HOVER", value: f(c.mpc_thr_hover) },
-            Param { name: "MPC_TILTMAX_AIR", value: f(c.mpc_tiltmax_air_deg) },
-            Param { name: "MPC_TKO_SPEED", value: Float(1.5) },
-            Param { name: "MPC_XY_P", value: f(c.mpc_xy_p) },
-            Param { name: "MPC_XY_VEL_D_ACC", value: f(c.mpc_xy_vel_d_acc) },
-            Param { name: "MPC_XY_VEL_I_ACC", value: f(c.mpc_xy_vel_i_acc) },
-            Param { name: "MPC_XY_VEL_MAX", value: f(c.mpc_xy_vel_max) },
-            Param { name: "MPC_XY_VEL_P_ACC", value: f(c.mpc_xy_vel_p_acc) },
-            Param { name: "MPC_Z_P", value: f(c.mpc_z_p) },
-            Param { name: "MPC_Z_VEL_D_ACC", value: f(c.mpc_z_vel_d_acc) },
-            Param { name: "MPC_Z_VEL_I_ACC", value: f(c.mpc_z_vel_i_acc) },
-            Param { name: "MPC_Z_VEL_MAX_DN", value: f(c.mpc_z_vel_max_dn) },
-            Param { name: "MPC_Z_VEL_MAX_UP", value: f(c.mpc_z_vel_max_up) },
-            Param { name: "MPC_Z_VEL_P_ACC", value: f(c.mpc_z_vel_p_acc) },
-            Param { name: "RTL_RETURN_ALT", value: Float(60.0) },
+            Param {
+                name: "BAT_CRIT_THR",
+                value: Float(0.07),
+            },
+            Param {
+                name: "BAT_LOW_THR",
+                value: Float(0.15),
+            },
+            Param {
+                name: "COM_DISARM_LAND",
+                value: Float(2.0),
+            },
+            Param {
+                name: "COM_DISARM_PRFLT",
+                value: Float(10.0),
+            },
+            Param {
+                name: "COM_OBL_RC_ACT",
+                value: Int(0),
+            },
+            Param {
+                name: "COM_OF_LOSS_T",
+                value: Float(1.0),
+            },
+            Param {
+                name: "MAV_SYS_ID",
+                value: Int(i32::from(system_id)),
+            },
+            Param {
+                name: "MIS_TAKEOFF_ALT",
+                value: Float(2.5),
+            },
+            Param {
+                name: "MPC_LAND_SPEED",
+                value: Float(0.7),
+            },
+            Param {
+                name: "MPC_THR_HOVER",
+                value: f(c.mpc_thr_hover),
+            },
+            Param {
+                name: "MPC_TILTMAX_AIR",
+                value: f(c.mpc_tiltmax_air_deg),
+            },
+            Param {
+                name: "MPC_TKO_SPEED",
+                value: Float(1.5),
+            },
+            Param {
+                name: "MPC_XY_P",
+                value: f(c.mpc_xy_p),
+            },
+            Param {
+                name: "MPC_XY_VEL_D_ACC",
+                value: f(c.mpc_xy_vel_d_acc),
+            },
+            Param {
+                name: "MPC_XY_VEL_I_ACC",
+                value: f(c.mpc_xy_vel_i_acc),
+            },
+            Param {
+                name: "MPC_XY_VEL_MAX",
+                value: f(c.mpc_xy_vel_max),
+            },
+            Param {
+                name: "MPC_XY_VEL_P_ACC",
+                value: f(c.mpc_xy_vel_p_acc),
+            },
+            Param {
+                name: "MPC_Z_P",
+                value: f(c.mpc_z_p),
+            },
+            Param {
+                name: "MPC_Z_VEL_D_ACC",
+                value: f(c.mpc_z_vel_d_acc),
+            },
+            Param {
+                name: "MPC_Z_VEL_I_ACC",
+                value: f(c.mpc_z_vel_i_acc),
+            },
+            Param {
+                name: "MPC_Z_VEL_MAX_DN",
+                value: f(c.mpc_z_vel_max_dn),
+            },
+            Param {
+                name: "MPC_Z_VEL_MAX_UP",
+                value: f(c.mpc_z_vel_max_up),
+            },
+            Param {
+                name: "MPC_Z_VEL_P_ACC",
+                value: f(c.mpc_z_vel_p_acc),
+            },
+            Param {
+                name: "RTL_RETURN_ALT",
+                value: Float(60.0),
+            },
         ];
         list.sort_by(|a, b| a.name.cmp(b.name));
         Self { list }

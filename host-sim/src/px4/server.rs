@@ -2,12 +2,13 @@
 //! delivered, answers commands, parameters and time sync, takes offboard setpoints, and emits
 //! the streams. Sans-I/O: bytes in, bytes out, with the time and the vehicle's state passed in.
 
-use mavlink::dialects::common::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_INT_DATA, HIGHRES_IMU_DATA, HOME_POSITION_DATA, HighresImuUpdatedFlags,
-    MESSAGE_INTERVAL_DATA, MavMessage, MavParamType, MavProtocolCapability, MavSysStatusSensor, PARAM_SET_DATA,
-    PARAM_VALUE_DATA, SET_ATTITUDE_TARGET_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA, TIMESYNC_DATA, AttitudeTargetTypemask,
-};
 use mavlink::SigningData;
+use mavlink::dialects::common::{
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AttitudeTargetTypemask, COMMAND_INT_DATA, HIGHRES_IMU_DATA,
+    HOME_POSITION_DATA, HighresImuUpdatedFlags, MESSAGE_INTERVAL_DATA, MavMessage, MavParamType, MavProtocolCapability,
+    MavSysStatusSensor, PARAM_SET_DATA, PARAM_VALUE_DATA, SET_ATTITUDE_TARGET_DATA, SYS_STATUS_DATA, SYSTEM_TIME_DATA,
+    TIMESYNC_DATA,
+};
 use slung_proto::mavlink_map::{
     attitude_to_mavlink, battery_status_to_mavlink, command_ack_to_mavlink, command_from_mavlink,
     extended_sys_state_from_land_detected, heartbeat_from_status, local_position_to_mavlink, odometry_to_mavlink,
@@ -105,7 +106,9 @@ impl Vehicle {
     fn addressed_to_me(&self, message: &MavMessage) -> bool {
         use mavlink::Message;
         let system_ok = message.target_system_id().is_none_or(|t| t == 0 || t == self.system_id);
-        let component_ok = message.target_component_id().is_none_or(|c| c == 0 || c == COMPONENT_ID);
+        let component_ok = message
+            .target_component_id()
+            .is_none_or(|c| c == 0 || c == COMPONENT_ID);
         system_ok && component_ok
     }
 
@@ -387,9 +390,21 @@ fn local_position(odo: &VehicleOdometry, now_us: u64) -> VehicleLocalPosition {
 pub(crate) fn ned_to_body(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
     let [w, x, y, z] = q;
     let r = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ];
     [0, 1, 2].map(|i| r[0][i] * v[0] + r[1][i] * v[1] + r[2][i] * v[2])
 }
@@ -447,7 +462,12 @@ fn autopilot_version(system_id: u8) -> AUTOPILOT_VERSION_DATA {
 
 /// COMMAND_INT as PX4 reads it: x and y are degrees * 1e7 in global frames, carried as param5/6.
 /// (proto has no COMMAND_INT mapping; this is the one place it is read.)
-fn command_from_command_int(m: &COMMAND_INT_DATA, source_system: u8, source_component: u8, now_us: u64) -> VehicleCommand {
+fn command_from_command_int(
+    m: &COMMAND_INT_DATA,
+    source_system: u8,
+    source_component: u8,
+    now_us: u64,
+) -> VehicleCommand {
     VehicleCommand {
         timestamp: now_us,
         param1: m.param1,

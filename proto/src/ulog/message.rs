@@ -208,7 +208,22 @@ pub enum UlogMessage<'a> {
 }
 
 /// Decodes the payload of one framed message whose header starts at `offset`.
+#[inline(always)]
 pub(crate) fn decode(kind: u8, payload: &[u8], offset: u64) -> Result<UlogMessage<'_>, UlogError> {
+    // Data records are nearly every message of a log: decoded inline.
+    if kind == msg_type::DATA
+        && let Some((id, data)) = payload.split_first_chunk::<2>()
+    {
+        return Ok(UlogMessage::Data {
+            msg_id: u16::from_le_bytes(*id),
+            data,
+        });
+    }
+    decode_any(kind, payload, offset)
+}
+
+#[inline(never)]
+fn decode_any(kind: u8, payload: &[u8], offset: u64) -> Result<UlogMessage<'_>, UlogError> {
     let bad = |reason| UlogError::Malformed {
         offset,
         msg_type: kind,

@@ -131,11 +131,84 @@ impl<const N: usize> StreamParser<N> {
     ///
     /// Call again with the unconsumed rest until it is empty. Consumes at least one byte of a
     /// non-empty input.
+    #[inline]
     pub fn feed<'a>(&'a mut self, input: &'a [u8]) -> Step<'a> {
         if self.buf_done {
             self.buf.clear();
             self.buf_done = false;
         }
+        // Most messages lie whole in the input: frame them inline (in the caller's loop), the
+        // rest (file header, split messages, skips, errors) in the general path.
+        if self.buf.is_empty()
+            && let Some(step) = Self::in_place(&mut self.ctl, input)
+        {
+            return step;
+        }
+        self.feed_general(input)
+    }
+
+    /// Frames the run of whole data records (`D`) at the start of `input` in place, handing each
+    /// one's offset, msg_id and record bytes to `on_data`; returns the bytes consumed. It stops
+    /// before anything else (another message type, a split or malformed message, an appended-data
+    /// offset), which [`StreamParser::feed`] then takes as usual.
+    ///
+    /// For the whole-file reader ([`crate::ulog::file`]), where data records are nearly every
+    /// message: the same result as feeding them one by one, without building a [`Step`] for each.
+    #[cfg(feature = "std")]
+    pub(crate) fn data_run(&mut self, input: &[u8], mut on_data: impl FnMut(u64, u16, &[u8])) -> usize {
+        if self.buf_done {
+            self.buf.clear();
+            self.buf_done = false;
+        }
+        let ctl = &mut self.ctl;
+        if !self.buf.is_empty() || !matches!(ctl.state, State::Messages) || ctl.skip > 0 {
+            return 0;
+        }
+        let mut rest = input;
+        while let &[lo, hi, msg_type::DATA, ..] = rest {
+            let total = MESSAGE_HEADER_LEN + usize::from(u16::from_le_bytes([lo, hi]));
+            let Some((id, data)) = rest
+                .get(MESSAGE_HEADER_LEN..total)
+                .and_then(|payload| payload.split_first_chunk::<2>())
+            else {
+                break;
+            };
+            let start = ctl.pos;
+            if total > N || ctl.crossing(start, total).is_some() {
+                break;
+            }
+            on_data(start, u16::from_le_bytes(*id), data);
+            ctl.pos += total as u64;
+            rest = &rest[total..];
+        }
+        input.len() - rest.len()
+    }
+
+    /// A whole, ordinary message at the start of `input`, decoded in place; `None` where the
+    /// general path must decide.
+    #[inline(always)]
+    fn in_place<'a>(ctl: &mut Control, input: &'a [u8]) -> Option<Step<'a>> {
+        if !matches!(ctl.state, State::Messages) || ctl.skip > 0 {
+            return None;
+        }
+        let &[lo, hi, kind, ..] = input else {
+            return None;
+        };
+        let total = MESSAGE_HEADER_LEN + usize::from(u16::from_le_bytes([lo, hi]));
+        let payload = input.get(MESSAGE_HEADER_LEN..total)?;
+        let start = ctl.pos;
+        if total > N || kind == msg_type::FLAG_BITS || ctl.crossing(start, total).is_some() {
+            return None;
+        }
+        ctl.pos += total as u64;
+        Some(Step {
+            consumed: total,
+            item: Some(decode(kind, payload, start).map(|message| Parsed { offset: start, message })),
+        })
+    }
+
+    #[inline(never)]
+    fn feed_general<'a>(&'a mut self, input: &'a [u8]) -> Step<'a> {
         let ctl = &mut self.ctl;
         if let State::Failed(_) = ctl.state {
             ctl.pos += input.len() as u64;

@@ -96,7 +96,8 @@ impl Column {
     ///
     /// A record that does not hold the field whole inside `bytes` reads as 0 rather than panic.
     /// (The reader gathers all columns at once with [`gather_columns`].)
-    #[cfg(test)] fn gather(ty: BaseType, bytes: &[u8], records: &[usize], offset: usize) -> Self {
+    #[cfg(test)]
+    fn gather(ty: BaseType, bytes: &[u8], records: &[usize], offset: usize) -> Self {
         let mut columns = gather_columns(&[(ty, offset)], offset + ty.size(), bytes, records);
         columns.pop().unwrap_or_else(|| Self::empty(ty, 0))
     }
@@ -119,19 +120,19 @@ impl Column {
         }
     }
 
-    /// Appends the field at `offset` of each `size`-byte record packed in `rows`.
-    fn extend_from_rows(&mut self, rows: &[u8], size: usize, offset: usize) {
+    /// Appends the field at `offset` of each of the `n` records of `size` bytes packed in `rows`.
+    fn extend_from_rows(&mut self, rows: &[u8], n: usize, size: usize, offset: usize) {
         match self {
-            Self::I8(v) | Self::Char(v) => extend(v, rows, size, offset, |[b]| b as i8),
-            Self::U8(v) | Self::Bool(v) => extend(v, rows, size, offset, |[b]| b),
-            Self::I16(v) => extend(v, rows, size, offset, i16::from_le_bytes),
-            Self::U16(v) => extend(v, rows, size, offset, u16::from_le_bytes),
-            Self::I32(v) => extend(v, rows, size, offset, i32::from_le_bytes),
-            Self::U32(v) => extend(v, rows, size, offset, u32::from_le_bytes),
-            Self::F32(v) => extend(v, rows, size, offset, f32::from_le_bytes),
-            Self::I64(v) => extend(v, rows, size, offset, i64::from_le_bytes),
-            Self::U64(v) => extend(v, rows, size, offset, u64::from_le_bytes),
-            Self::F64(v) => extend(v, rows, size, offset, f64::from_le_bytes),
+            Self::I8(v) | Self::Char(v) => extend(v, rows, n, size, offset, |[b]| b as i8),
+            Self::U8(v) | Self::Bool(v) => extend(v, rows, n, size, offset, |[b]| b),
+            Self::I16(v) => extend(v, rows, n, size, offset, i16::from_le_bytes),
+            Self::U16(v) => extend(v, rows, n, size, offset, u16::from_le_bytes),
+            Self::I32(v) => extend(v, rows, n, size, offset, i32::from_le_bytes),
+            Self::U32(v) => extend(v, rows, n, size, offset, u32::from_le_bytes),
+            Self::F32(v) => extend(v, rows, n, size, offset, f32::from_le_bytes),
+            Self::I64(v) => extend(v, rows, n, size, offset, i64::from_le_bytes),
+            Self::U64(v) => extend(v, rows, n, size, offset, u64::from_le_bytes),
+            Self::F64(v) => extend(v, rows, n, size, offset, f64::from_le_bytes),
         }
     }
 }
@@ -174,51 +175,50 @@ pub(crate) fn gather_columns(
     bytes: &[u8],
     records: &[usize],
 ) -> Vec<Column> {
-    let mut columns: Vec<Column> = fields
-        .iter()
-        .map(|&(ty, _)| Column::empty(ty, records.len()))
-        .collect();
+    let mut columns: Vec<Column> = fields.iter().map(|&(ty, _)| Column::empty(ty, records.len())).collect();
     if size == 0 {
         return columns;
     }
     let rows_per_block = (BLOCK_BYTES / size).max(1);
-    let mut block = Vec::with_capacity(rows_per_block * size);
+    let mut block = std::vec![0u8; rows_per_block.min(records.len()) * size];
     for chunk in records.chunks(rows_per_block) {
-        block.clear();
-        for &r in chunk {
+        let rows = &mut block[..chunk.len() * size];
+        for (row, &r) in rows.chunks_exact_mut(size).zip(chunk) {
             match bytes.get(r..r.saturating_add(size)) {
-                Some(record) => block.extend_from_slice(record),
-                None => block.resize(block.len() + size, 0),
+                Some(record) => row.copy_from_slice(record),
+                None => row.fill(0),
             }
         }
         for (column, &(_, offset)) in columns.iter_mut().zip(fields) {
-            column.extend_from_rows(&block, size, offset);
+            column.extend_from_rows(rows, chunk.len(), size, offset);
         }
     }
     columns
 }
 
 #[inline(always)]
-fn extend<T, const W: usize>(
+fn extend<T: Copy + Default, const W: usize>(
     out: &mut Vec<T>,
     rows: &[u8],
+    n: usize,
     size: usize,
     offset: usize,
     from: impl Fn([u8; W]) -> T,
 ) {
-    let records = rows.chunks_exact(size);
+    let start = out.len();
+    // Sized first, then filled: the loop below writes without a capacity check per value.
+    out.resize(start + n, T::default());
     // Checked once here, so the per-record check below folds away (each record is `size` long).
     let Some(end) = offset.checked_add(W).filter(|&end| end <= size) else {
-        out.extend(records.map(|_| from([0u8; W])));
         return;
     };
-    out.extend(records.map(|record| {
-        let mut b = [0u8; W];
+    for (value, record) in out[start..].iter_mut().zip(rows.chunks_exact(size)) {
         if let Some(src) = record.get(offset..end) {
+            let mut b = [0u8; W];
             b.copy_from_slice(src);
+            *value = from(b);
         }
-        from(b)
-    }));
+    }
 }
 
 #[cfg(test)]

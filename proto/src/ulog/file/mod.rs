@@ -291,6 +291,14 @@ impl UlogFile {
         let mut parser: std::boxed::Box<StreamParser> = std::boxed::Box::default();
         let mut rest = bytes;
         while !rest.is_empty() {
+            let run = parser.data_run(rest, |offset, msg_id, data| reader.data(offset, msg_id, data));
+            rest = &rest[run..];
+            if strict && let Some(p) = reader.problems.first() {
+                return Err(invalid(p.clone()));
+            }
+            if rest.is_empty() {
+                break;
+            }
             let step = parser.feed(rest);
             rest = &rest[step.consumed..];
             match step.item {
@@ -323,6 +331,9 @@ struct Subscription {
     multi_id: u8,
     msg_id: u16,
     layout: Arc<Layout>,
+    /// The layout's record size and timestamp offset, at hand for every record.
+    size: usize,
+    timestamp_offset: Option<usize>,
     /// File offsets of the records: decoding waits until their count is known, and reads them
     /// in place rather than copying them.
     records: Vec<usize>,
@@ -341,7 +352,17 @@ struct Reader {
 }
 
 impl Reader {
+    #[inline(always)]
     fn handle(&mut self, Parsed { offset, message }: Parsed<'_>) {
+        // Data records are nearly every message: handled inline in the read loop.
+        match message {
+            UlogMessage::Data { msg_id, data } => self.data(offset, msg_id, data),
+            message => self.handle_other(offset, message),
+        }
+    }
+
+    #[inline(never)]
+    fn handle_other(&mut self, offset: u64, message: UlogMessage<'_>) {
         let f = &mut self.file;
         match message {
             UlogMessage::Data { msg_id, data } => self.data(offset, msg_id, data),
@@ -456,13 +477,16 @@ impl Reader {
                 }
             },
         };
-        if self.by_msg_id.is_empty() {
-            self.by_msg_id = std::vec![u32::MAX; usize::from(u16::MAX) + 1];
+        // Grown to the largest msg_id seen (logs number them from 0), not the whole u16 range.
+        if self.by_msg_id.len() <= usize::from(msg_id) {
+            self.by_msg_id.resize(usize::from(msg_id) + 1, u32::MAX);
         }
         let sub = Subscription {
             name: name.into(),
             multi_id,
             msg_id,
+            size: layout.size,
+            timestamp_offset: layout.timestamp_offset,
             layout,
             records: Vec::new(),
         };
@@ -477,6 +501,7 @@ impl Reader {
         }
     }
 
+    #[inline]
     fn data(&mut self, offset: u64, msg_id: u16, data: &[u8]) {
         let sub = self
             .by_msg_id
@@ -486,22 +511,19 @@ impl Reader {
             self.problems.push(Problem::UnknownMsgId { offset, msg_id });
             return;
         };
-        let layout = &*sub.layout;
-        if data.len() != layout.size {
+        if data.len() != sub.size {
             self.problems.push(Problem::DataSize {
                 offset,
                 msg_id,
                 len: data.len(),
-                expected: layout.size,
+                expected: sub.size,
             });
             return;
         }
         // The record follows the message header and the msg_id.
         sub.records.push(offset as usize + 5);
-        if let Some(at) = layout.timestamp_offset {
-            let mut ts = [0u8; 8];
-            ts.copy_from_slice(&data[at..at + 8]);
-            let ts = u64::from_le_bytes(ts);
+        if let Some(ts) = sub.timestamp_offset.and_then(|at| data.get(at..)?.first_chunk::<8>()) {
+            let ts = u64::from_le_bytes(*ts);
             if ts > self.file.last_timestamp_us {
                 self.file.last_timestamp_us = ts;
             }
