@@ -10,13 +10,13 @@ pub use slung_proto as proto;
 pub mod config;
 pub mod coordination;
 pub mod core;
+pub mod estimator;
 pub mod formation;
 pub mod log;
 pub mod offboard;
 pub mod phase;
 pub mod safety;
 pub mod trajectory;
-pub mod estimator;
 pub mod vision;
 
 pub use crate::config::CoreConfig;
