@@ -450,24 +450,25 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
         all_formats.join(", ")
     )
     .unwrap();
-    writeln!(out, "    /// The message's type name, as its `.msg` file is named.").unwrap();
-    writeln!(
+    let unknown = "_ => Err(crate::wire::WireError::unknown_type()),";
+    emit_dispatch(
         out,
-        "    pub fn type_name(&self) -> &'static str {{\n        match self {{"
-    )
-    .unwrap();
-    for spec in specs {
-        writeln!(out, "            Self::{0}(_) => {0:?},", spec.type_name).unwrap();
-    }
-    writeln!(out, "        }}\n    }}").unwrap();
-
-    writeln!(out, "    /// The message's default topic.").unwrap();
-    writeln!(out, "    pub fn topic(&self) -> &'static str {{\n        match self {{").unwrap();
-    for spec in specs {
-        writeln!(out, "            Self::{}(_) => {:?},", spec.type_name, spec.topics[0]).unwrap();
-    }
-    writeln!(out, "        }}\n    }}").unwrap();
-
+        specs,
+        "The message's type name, as its `.msg` file is named.",
+        "pub fn type_name(&self) -> &'static str",
+        "self",
+        |t, _| format!("Self::{t}(_) => {t:?},"),
+        None,
+    );
+    emit_dispatch(
+        out,
+        specs,
+        "The message's default topic.",
+        "pub fn topic(&self) -> &'static str",
+        "self",
+        |t, topic| format!("Self::{t}(_) => {topic:?},"),
+        None,
+    );
     writeln!(out, "    /// The type that a PX4 or slung topic name carries.").unwrap();
     writeln!(
         out,
@@ -479,85 +480,42 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     }
     writeln!(out, "            _ => None,\n        }}\n    }}").unwrap();
 
-    writeln!(
+    emit_dispatch(
         out,
-        "    /// XCDR1 little-endian, as PX4's uXRCE-DDS bridge writes it (no encapsulation header)."
-    )
-    .unwrap();
-    writeln!(
+        specs,
+        "XCDR1 little-endian, as PX4's uXRCE-DDS bridge writes it (no encapsulation header).",
+        "pub fn encode_cdr(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError>",
+        "self",
+        |t, _| format!("Self::{t}(m) => crate::wire::Message::encode_cdr(m, buf),"),
+        None,
+    );
+    emit_dispatch(
         out,
-        "    pub fn encode_cdr(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError> {{\n        match self {{"
-    )
-    .unwrap();
-    for spec in specs {
-        writeln!(
-            out,
-            "            Self::{}(m) => crate::wire::Message::encode_cdr(m, buf),",
-            spec.type_name
-        )
-        .unwrap();
-    }
-    writeln!(out, "        }}\n    }}").unwrap();
-
-    writeln!(out, "    /// Decodes an XCDR1 payload of the named type.").unwrap();
-    writeln!(
+        specs,
+        "Decodes an XCDR1 payload of the named type.",
+        "pub fn decode_cdr(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError>",
+        "type_name",
+        |t, _| format!("{t:?} => <{t} as crate::wire::Message>::decode_cdr(buf).map(Self::{t}),"),
+        Some(unknown),
+    );
+    emit_dispatch(
         out,
-        "    pub fn decode_cdr(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError> {{\n        match type_name {{"
-    )
-    .unwrap();
-    for spec in specs {
-        writeln!(
-            out,
-            "            {0:?} => <{0} as crate::wire::Message>::decode_cdr(buf).map(Self::{0}),",
-            spec.type_name
-        )
-        .unwrap();
-    }
-    writeln!(
+        specs,
+        "Decodes a packed ULog data record of the named type.",
+        "pub fn decode_ulog(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError>",
+        "type_name",
+        |t, _| format!("{t:?} => <{t} as crate::wire::Message>::decode_ulog(buf).map(Self::{t}),"),
+        Some(unknown),
+    );
+    emit_dispatch(
         out,
-        "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}"
-    )
-    .unwrap();
-
-    writeln!(out, "    /// Decodes a packed ULog data record of the named type.").unwrap();
-    writeln!(
-        out,
-        "    pub fn decode_ulog(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError> {{\n        match type_name {{"
-    )
-    .unwrap();
-    for spec in specs {
-        writeln!(
-            out,
-            "            {0:?} => <{0} as crate::wire::Message>::decode_ulog(buf).map(Self::{0}),",
-            spec.type_name
-        )
-        .unwrap();
-    }
-    writeln!(
-        out,
-        "            _ => Err(crate::wire::WireError::unknown_type()),\n        }}\n    }}"
-    )
-    .unwrap();
-
-    writeln!(
-        out,
-        "    /// The packed little-endian ULog data record (without the message header)."
-    )
-    .unwrap();
-    writeln!(
-        out,
-        "    pub fn encode_ulog(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError> {{\n        match self {{"
-    )
-    .unwrap();
-    for spec in specs {
-        writeln!(
-            out,
-            "            Self::{}(m) => crate::wire::Message::encode_ulog(m, buf),",
-            spec.type_name
-        )
-        .unwrap();
-    }
-    writeln!(out, "        }}\n    }}").unwrap();
+        specs,
+        "The packed little-endian ULog data record (without the message header).",
+        "pub fn encode_ulog(&self, buf: &mut [u8]) -> Result<usize, crate::wire::WireError>",
+        "self",
+        |t, _| format!("Self::{t}(m) => crate::wire::Message::encode_ulog(m, buf),"),
+        None,
+    );
     writeln!(out, "}}").unwrap();
 
     for spec in specs {
@@ -568,4 +526,25 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
         )
         .unwrap();
     }
+}
+
+/// Emits one method of `AnyMessage` that matches on `scrutinee` with an arm per message type;
+/// `arm` gets the type name and its default topic.
+fn emit_dispatch(
+    out: &mut String,
+    specs: &[MessageSpec],
+    doc: &str,
+    signature: &str,
+    scrutinee: &str,
+    arm: impl Fn(&str, &str) -> String,
+    fallback: Option<&str>,
+) {
+    writeln!(out, "    /// {doc}\n    {signature} {{\n        match {scrutinee} {{").unwrap();
+    for spec in specs {
+        writeln!(out, "            {}", arm(&spec.type_name, &spec.topics[0])).unwrap();
+    }
+    if let Some(fallback) = fallback {
+        writeln!(out, "            {fallback}").unwrap();
+    }
+    writeln!(out, "        }}\n    }}").unwrap();
 }
