@@ -463,6 +463,15 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     emit_dispatch(
         out,
         specs,
+        "Bytes of the packed ULog record of the named type.",
+        "pub fn packed_size(type_name: &str) -> Option<usize>",
+        "type_name",
+        |t, _| format!("{t:?} => Some(<{t} as crate::wire::Message>::PACKED_SIZE),"),
+        Some("_ => None,"),
+    );
+    emit_dispatch(
+        out,
+        specs,
         "The message's default topic.",
         "pub fn topic(&self) -> &'static str",
         "self",

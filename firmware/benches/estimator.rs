@@ -10,7 +10,7 @@ use slung_firmware::estimator::{
     MarkerObservation, PredictInput, ProcessNoise,
 };
 use slung_firmware::vision::{
-    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, marker_corners,
+    Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, marker_corners,
 };
 
 const DT_US: u64 = 5_000;
@@ -43,37 +43,28 @@ fn config() -> EstimatorConfig {
     for (i, a) in attach.iter_mut().enumerate().take(3) {
         *a = Vector3::new(0.1 * azimuth(i).cos(), 0.1 * azimuth(i).sin(), -0.1);
     }
-    EstimatorConfig {
-        drones: std::array::from_fn(|i| setup(i.min(2))),
-        drone_count: 3,
-        marker: MarkerMount::on_top(0.2, 0.1),
-        load: LoadModel {
+    EstimatorConfig::new(
+        std::array::from_fn(|i| setup(i.min(2))),
+        3,
+        MarkerMount::on_top(0.2, 0.1),
+        LoadModel {
             mass_kg: 1.62,
             inertia_kg_m2: Matrix3::from_diagonal(&Vector3::new(0.01175, 0.01594, 0.021)),
             attach_frd_m: attach,
             cable_length_m: [1.0; MAX_DRONES],
         },
-        measurement: MeasurementNoise {
+        MeasurementNoise {
             pixel_sigma_px: 0.5,
             drone_pos_sigma_m: 0.1,
             drone_att_sigma_rad: 0.005,
         },
-        process: ProcessNoise {
+        ProcessNoise {
             accel_m_s2_rt_hz: 0.01,
             gyro_rad_s_rt_hz: 0.001,
             cable_accel_m_s2_rt_hz: 0.06,
             cable_ang_accel_rad_s2_rt_hz: 0.4,
         },
-        ambiguity: AmbiguityConfig::default(),
-        gate_chi2: 22.46,
-        max_coast_us: 1_000_000,
-        max_rejections_in_row: 30,
-        temporal_window_us: 500_000,
-        init_vel_sigma_m_s: 2.0,
-        init_rate_sigma_rad_s: 1.0,
-        quasi_static_pos_sigma_m: 0.3,
-        quasi_static_att_sigma_rad: 0.2,
-    }
+    )
 }
 
 /// The load hangs still at 3 m; drone `i` sits at its formation pose.

@@ -381,16 +381,9 @@ mod tests {
 
     fn any_record() -> impl Strategy<Value = (&'static str, std::vec::Vec<u8>)> {
         proptest::sample::select(AnyMessage::TYPE_NAMES).prop_flat_map(|name| {
-            let size = packed_size_of(name);
+            let size = AnyMessage::packed_size(name).expect("a generated type name");
             (Just(name), proptest::collection::vec(any::<u8>(), size))
         })
-    }
-
-    fn packed_size_of(name: &str) -> usize {
-        // A zeroed record decodes to the default message; its length is the packed size.
-        (0..=MAX_PACKED_SIZE)
-            .find(|&n| AnyMessage::decode_ulog(name, &[0u8; MAX_PACKED_SIZE][..n]).is_ok())
-            .expect("every type decodes from a zeroed record of its size")
     }
 
     proptest! {

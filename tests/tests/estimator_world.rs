@@ -8,9 +8,7 @@ use slung_firmware::estimator::{
     LoadModel, MAX_DRONES, MarkerObservation, PredictInput, ProcessNoise,
 };
 use slung_firmware::vision::nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
-use slung_firmware::vision::{
-    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise,
-};
+use slung_firmware::vision::{Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise};
 use slung_host_sim::world::{Scenario, TrajectorySetpoint, V3, VehicleOdometry, World, WorldConfig};
 
 const DRONES: usize = 3;
@@ -173,37 +171,28 @@ fn estimator_config(world: &World) -> EstimatorConfig {
     for (i, a) in attach.iter_mut().enumerate().take(DRONES) {
         *a = cfg.load.attachment_frd(i, DRONES);
     }
-    EstimatorConfig {
-        drones: core::array::from_fn(|i| setup(i.min(DRONES - 1))),
-        drone_count: DRONES,
-        marker: MarkerMount::on_top(cfg.load.marker_side_m, cfg.load.size_m[2] / 2.0),
-        load: LoadModel {
+    EstimatorConfig::new(
+        core::array::from_fn(|i| setup(i.min(DRONES - 1))),
+        DRONES,
+        MarkerMount::on_top(cfg.load.marker_side_m, cfg.load.size_m[2] / 2.0),
+        LoadModel {
             mass_kg: cfg.load.mass_kg,
             inertia_kg_m2: Matrix3::from_diagonal(&Vector3::from(cfg.load.inertia_kg_m2)),
             attach_frd_m: attach,
             cable_length_m: [cfg.cable.length_m; MAX_DRONES],
         },
-        measurement: MeasurementNoise {
+        MeasurementNoise {
             pixel_sigma_px: cam.pixel_noise_px,
             drone_pos_sigma_m: cfg.sensors.position_noise_m,
             drone_att_sigma_rad: cfg.sensors.attitude_noise_rad,
         },
-        process: ProcessNoise {
+        ProcessNoise {
             accel_m_s2_rt_hz: ACCEL_DENSITY_M_S2_RT_HZ,
             gyro_rad_s_rt_hz: GYRO_DENSITY_RAD_S_RT_HZ,
             cable_accel_m_s2_rt_hz: CABLE_ACCEL_DENSITY_M_S2_RT_HZ,
             cable_ang_accel_rad_s2_rt_hz: CABLE_ANG_ACCEL_DENSITY_RAD_S2_RT_HZ,
         },
-        ambiguity: AmbiguityConfig::default(),
-        gate_chi2: 22.46,
-        max_coast_us: 1_000_000,
-        max_rejections_in_row: 30,
-        temporal_window_us: 500_000,
-        init_vel_sigma_m_s: 2.0,
-        init_rate_sigma_rad_s: 1.0,
-        quasi_static_pos_sigma_m: 0.3,
-        quasi_static_att_sigma_rad: 0.2,
-    }
+    )
 }
 
 fn v3(a: [f32; 3]) -> Vector3<f64> {

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use slung_proto::flight_log::FlightLog;
-use slung_proto::msg::{self, AnyMessage};
+use slung_proto::msg::AnyMessage;
 use slung_proto::ulog::InfoValue;
 use slung_tests::{run_python, workspace_root};
 
@@ -19,12 +19,6 @@ fn bytes(seed: &mut u64, n: usize) -> Vec<u8> {
         .collect()
 }
 
-fn packed_size(type_name: &str) -> usize {
-    (0..=msg::MAX_PACKED_SIZE)
-        .find(|&n| AnyMessage::decode_ulog(type_name, &vec![0u8; n]).is_ok())
-        .expect("every type decodes from a zeroed record of its size")
-}
-
 #[test]
 fn pyulog_reads_every_message_type_as_written() {
     let mut seed = 2026;
@@ -33,7 +27,10 @@ fn pyulog_reads_every_message_type_as_written() {
     let mut expected: BTreeMap<(String, u8), Vec<String>> = BTreeMap::new();
     for round in 0..4u64 {
         for type_name in AnyMessage::TYPE_NAMES {
-            let mut record = bytes(&mut seed, packed_size(type_name));
+            let mut record = bytes(
+                &mut seed,
+                AnyMessage::packed_size(type_name).expect("a generated type name"),
+            );
             // Timestamps increase, as a logger's do.
             record[..8].copy_from_slice(&(1_000_000 + round * 10_000).to_le_bytes());
             let message = AnyMessage::decode_ulog(type_name, &record).expect("a record of the packed size");

@@ -54,6 +54,38 @@ pub struct EstimatorConfig {
     pub quasi_static_att_sigma_rad: f64,
 }
 
+impl EstimatorConfig {
+    /// A configuration for this rig and these noises, with the filter's default settings: a
+    /// 99.9 % gate, 1 s of coasting, re-initialization after 30 rejections, a 0.5 s temporal
+    /// window, and the initial and fallback uncertainties.
+    pub fn new(
+        drones: [DroneSetup; MAX_DRONES],
+        drone_count: usize,
+        marker: MarkerMount,
+        load: LoadModel,
+        measurement: MeasurementNoise,
+        process: ProcessNoise,
+    ) -> Self {
+        Self {
+            drones,
+            drone_count,
+            marker,
+            load,
+            measurement,
+            process,
+            ambiguity: AmbiguityConfig::default(),
+            gate_chi2: 22.46,
+            max_coast_us: 1_000_000,
+            max_rejections_in_row: 30,
+            temporal_window_us: 500_000,
+            init_vel_sigma_m_s: 2.0,
+            init_rate_sigma_rad_s: 1.0,
+            quasi_static_pos_sigma_m: 0.3,
+            quasi_static_att_sigma_rad: 0.2,
+        }
+    }
+}
+
 /// One camera's detection of the marker, with the drone's pose at capture time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MarkerObservation {

@@ -14,8 +14,7 @@ use super::filter::{DroneSetup, Estimator, EstimatorConfig, MarkerObservation};
 use super::predict::{CableSample, ImuSample, PredictInput, ProcessNoise};
 use super::state::{ATT, LoadState, POS, VEL};
 use crate::vision::{
-    AmbiguityConfig, Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, ippe_square,
-    marker_corners,
+    Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise, ippe_square, marker_corners,
 };
 
 pub const DRONES: usize = 3;
@@ -216,32 +215,23 @@ pub fn config(scenario: &Scenario) -> EstimatorConfig {
         ),
         formation_load_from_drone: drone_yaw_in_load(i),
     };
-    EstimatorConfig {
-        drones: core::array::from_fn(|i| setup(i.min(DRONES - 1))),
-        drone_count: DRONES,
-        marker: MarkerMount::on_top(scenario.marker_side_m, TOP_M),
-        load: load_model(),
-        measurement: MeasurementNoise {
+    EstimatorConfig::new(
+        core::array::from_fn(|i| setup(i.min(DRONES - 1))),
+        DRONES,
+        MarkerMount::on_top(scenario.marker_side_m, TOP_M),
+        load_model(),
+        MeasurementNoise {
             pixel_sigma_px: scenario.pixel_sigma_px,
             drone_pos_sigma_m: scenario.drone_pos_sigma_m,
             drone_att_sigma_rad: DRONE_ATT_SIGMA_RAD,
         },
-        process: ProcessNoise {
+        ProcessNoise {
             accel_m_s2_rt_hz: ACCEL_NOISE,
             gyro_rad_s_rt_hz: GYRO_NOISE,
             cable_accel_m_s2_rt_hz: 0.06,
             cable_ang_accel_rad_s2_rt_hz: 0.4,
         },
-        ambiguity: AmbiguityConfig::default(),
-        gate_chi2: 22.46,
-        max_coast_us: 1_000_000,
-        max_rejections_in_row: 30,
-        temporal_window_us: 500_000,
-        init_vel_sigma_m_s: 2.0,
-        init_rate_sigma_rad_s: 1.0,
-        quasi_static_pos_sigma_m: 0.3,
-        quasi_static_att_sigma_rad: 0.2,
-    }
+    )
 }
 
 const IMU_RATE_HZ: f64 = 200.0;

@@ -251,22 +251,20 @@ impl UlogFile {
 
     /// Reads a file strictly ([`UlogFile::parse`]); errors name the file.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, UlogFileError> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| UlogFileError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&bytes).map_err(|e| e.with_path(path))
+        Self::open_with(path.as_ref(), Self::parse)
     }
 
     /// Reads a file leniently ([`UlogFile::parse_lenient`]); errors name the file.
     pub fn open_lenient(path: impl AsRef<Path>) -> Result<Self, UlogFileError> {
-        let path = path.as_ref();
+        Self::open_with(path.as_ref(), Self::parse_lenient)
+    }
+
+    fn open_with(path: &Path, parse: fn(&[u8]) -> Result<Self, UlogFileError>) -> Result<Self, UlogFileError> {
         let bytes = std::fs::read(path).map_err(|source| UlogFileError::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse_lenient(&bytes).map_err(|e| e.with_path(path))
+        parse(&bytes).map_err(|e| e.with_path(path))
     }
 
     /// The dataset of a topic instance.
