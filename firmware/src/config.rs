@@ -132,6 +132,14 @@ pub struct FormationConfig {
     pub max_distance_m: f32,
     /// No drone setpoint below this height above the ground (z = 0).
     pub min_height_m: f32,
+    /// Mass of the load, for the cable-pull feed-forward.
+    pub load_mass_kg: f32,
+    /// Mass of one drone, for the cable-pull feed-forward.
+    pub drone_mass_kg: f32,
+    /// Feed the cable's nominal horizontal pull forward as an acceleration setpoint, so that the
+    /// autopilot's velocity integrator, which holds it in fixed world axes, need not follow it
+    /// round when the formation turns (without it a turning formation shrinks and the load lags).
+    pub cable_feedforward: bool,
 }
 
 impl Default for FormationConfig {
@@ -146,6 +154,9 @@ impl Default for FormationConfig {
             min_distance_m: 0.7,
             max_distance_m: 4.0,
             min_height_m: 1.0,
+            load_mass_kg: 1.62,
+            drone_mass_kg: 2.0,
+            cable_feedforward: true,
         }
     }
 }
@@ -392,6 +403,8 @@ impl CoreConfig {
             });
         }
         finite("formation.min_height_m", &[f.min_height_m])?;
+        positive("formation.load_mass_kg", f.load_mass_kg)?;
+        positive("formation.drone_mass_kg", f.drone_mass_kg)?;
         let m = &self.mission;
         finite("mission.local_origin_ned_m", &m.local_origin_ned_m)?;
         finite("mission.load_rest_z_m", &[m.load_rest_z_m])?;

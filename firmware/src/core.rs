@@ -27,6 +27,8 @@ pub const MAX_ACK_INPUTS: usize = 8;
 pub const MAX_GROUND_INPUTS: usize = 4;
 pub const MAX_COMMAND_OUTPUTS: usize = 8;
 pub const MAX_EVENT_OUTPUTS: usize = 16;
+/// Lift of the load reference over which the cable-pull feed-forward ramps in.
+const CABLE_TAKEUP_M: f32 = 0.2;
 /// A longer gap between steps (a stalled caller) advances the references by this much only.
 const MAX_DT_S: f32 = 0.5;
 
@@ -751,6 +753,12 @@ impl Core {
             SetpointSource::HoldPosition => self.hold_setpoint,
             SetpointSource::Formation => {
                 let mut sp: DroneSetpoint = self.formation.drone_setpoint(&self.load_ref, self.slot);
+                // The cables take the load's weight over the first few centimetres of the lift.
+                let lift_m = self.config.mission.load_rest_z_m - self.load_ref.position_ned.z;
+                let carried = lift_m / CABLE_TAKEUP_M;
+                sp.acceleration_ned += self
+                    .formation
+                    .cable_pull_feedforward(&self.load_ref, self.slot, carried);
                 sp.position_ned.z += self.slack_m;
                 sp.velocity_ned.z += self.slack_rate_m_s;
                 let clamped = clamp_min_height(&mut sp, self.config.formation.min_height_m);

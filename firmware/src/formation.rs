@@ -65,6 +65,9 @@ pub struct Formation {
     slot0_angle_rad: f32,
     /// z of every drone in the load frame (FRD, negative: above the load).
     drone_z_m: f32,
+    /// Horizontal acceleration that cancels one cable's nominal inward pull on its drone, per unit
+    /// of carried load (outward, in the load frame's radial direction); 0 when switched off.
+    pull_accel_m_s2: f32,
 }
 
 /// Wraps an angle to (-pi, pi].
@@ -80,12 +83,29 @@ impl Formation {
         let horizontal_m = config.radius_m - config.attach_radius_m;
         let cable_height_m =
             libm::sqrtf((config.cable_length_m * config.cable_length_m - horizontal_m * horizontal_m).max(0.0));
+        // Each taut cable carries m g / n vertically; its horizontal part is that times the
+        // cable's run over its rise.
+        let n = f32::from(drones.max(1));
+        let pull_accel_m_s2 = if config.cable_feedforward && cable_height_m > 1e-3 {
+            config.load_mass_kg * 9.806_65 / n * (horizontal_m / cable_height_m) / config.drone_mass_kg
+        } else {
+            0.0
+        };
         Self {
             drones: drones.max(1),
             radius_m: config.radius_m,
             slot0_angle_rad: config.slot0_angle_rad,
             drone_z_m: config.load_attach_z_m - cable_height_m - config.drone_attach_z_m,
+            pull_accel_m_s2,
         }
+    }
+
+    /// The acceleration feed-forward (world frame) that cancels drone `slot`'s cable pull when the
+    /// cables carry `carried` (0..=1) of the load's weight: outward from the load's axis.
+    pub fn cable_pull_feedforward(&self, load: &LoadReference, slot: u8, carried: f32) -> Vector3<f32> {
+        let phi = self.slot_angle_rad(slot) + load.yaw_rad;
+        let (s, c) = libm::sincosf(phi);
+        Vector3::new(c, s, 0.0) * (self.pull_accel_m_s2 * carried.clamp(0.0, 1.0))
     }
 
     pub fn drones(&self) -> u8 {
@@ -187,6 +207,31 @@ mod tests {
     fn height_follows_from_cable_and_radii() {
         // sqrt(2.2^2 - (1.25 - 0.095)^2) = sqrt(4.84 - 1.334025) = sqrt(3.505975)
         assert!(close(thesis(3).height_above_load_m(), 1.872_424_7));
+    }
+
+    #[test]
+    fn cable_pull_feedforward_cancels_the_static_pull_and_turns_with_the_load() {
+        let f = thesis(3);
+        // Per cable m g / 3 upward; horizontally that times (1.25 - 0.095) / 1.8724247; over 2 kg.
+        let expected = 1.62 * 9.806_65 / 3.0 * (1.155 / 1.872_424_7) / 2.0;
+        let load = LoadReference::at_rest(Vector3::new(0.0, 0.0, -1.0), 0.0);
+        let a0 = f.cable_pull_feedforward(&load, 0, 1.0);
+        assert!(close(a0.x, expected) && close(a0.y, 0.0) && a0.z == 0.0, "{a0:?}");
+        // Half the weight carried, half the pull; never more than all of it.
+        assert!(close(f.cable_pull_feedforward(&load, 0, 0.5).x, 0.5 * expected));
+        assert!(close(f.cable_pull_feedforward(&load, 0, 3.0).x, expected));
+        // Turned by 90 degrees, slot 0 sits east of the load and is pulled west: push east.
+        let turned = LoadReference::at_rest(Vector3::new(0.0, 0.0, -1.0), PI / 2.0);
+        let a = f.cable_pull_feedforward(&turned, 0, 1.0);
+        assert!(close(a.x, 0.0) && close(a.y, expected), "{a:?}");
+        let off = Formation::new(
+            &FormationConfig {
+                cable_feedforward: false,
+                ..FormationConfig::default()
+            },
+            3,
+        );
+        assert_eq!(off.cable_pull_feedforward(&load, 0, 1.0), Vector3::zeros());
     }
 
     #[test]

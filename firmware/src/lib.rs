@@ -9,6 +9,8 @@
 pub use slung_proto as proto;
 pub mod config;
 pub mod coordination;
+#[cfg(feature = "std")]
+pub mod daemon;
 pub mod core;
 pub mod estimator;
 pub mod formation;

@@ -1,4 +1,6 @@
 //! hil: closes the loop between the firmware core, the emulated autopilots and logs.
 
+pub mod demo;
+pub mod diagnose;
 pub mod logs;
 pub mod replay;

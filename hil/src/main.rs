@@ -21,8 +21,29 @@ enum Command {
     Demo {
         #[arg(long, default_value_t = 3)]
         drones: u8,
-        #[arg(long, value_name = "DIR", default_value = "out/demo")]
+        #[arg(long, value_name = "DIR", default_value = "demo-out")]
         out: PathBuf,
+        /// Inject a fault: KIND:DRONE@PHASE+DELAYs[:DURATIONs], e.g. cut-link:1@mission+3s:2s.
+        #[arg(long, hide = true, value_name = "FAULT")]
+        fault: Vec<slung_hil::demo::fault::Fault>,
+        /// Tensioning and lowering rate (the design's 0.05 m/s by default; tests fly faster).
+        #[arg(long, hide = true, value_name = "M_S")]
+        tension_rate: Option<f64>,
+        /// Laps of the circle.
+        #[arg(long, hide = true, value_name = "N")]
+        laps: Option<f64>,
+        /// Circle speed, m/s.
+        #[arg(long, hide = true, value_name = "M_S")]
+        speed: Option<f64>,
+        /// Give up after this many seconds.
+        #[arg(long, hide = true, value_name = "S", default_value_t = 240.0)]
+        timeout: f64,
+    },
+    /// Run one drone's daemon (what slungd runs); the demo re-executes itself with this.
+    #[command(hide = true)]
+    Daemon {
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
     },
     /// A lockstep closed-loop flight of one scenario, written as a ULog.
     Fly {
@@ -56,6 +77,9 @@ enum Command {
         json: Option<PathBuf>,
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
+        /// Another simulator's runs of the same missions (musls `sim_*.txt`), compared beside ours.
+        #[arg(long, num_args = 1..)]
+        reference_sim: Vec<PathBuf>,
     },
 }
 
@@ -80,6 +104,30 @@ fn replay(log: &std::path::Path, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `slung-hil daemon --config FILE`: slungd's `run`, in a process the demo started.
+fn daemon(config: &std::path::Path) -> ExitCode {
+    // The demo's daemons must not outlive it, whatever kills it.
+    let _ = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM);
+    if nix::unistd::getppid() == nix::unistd::Pid::from_raw(1) {
+        eprintln!("slung-hil daemon: the demo that started this daemon is gone");
+        return ExitCode::FAILURE;
+    }
+    let cfg = match slung_firmware::daemon::DaemonConfig::from_file(config) {
+        Ok(cfg) => cfg,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match slung_firmware::daemon::run(cfg) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("slung-hil daemon: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 /// A reader that closed the pipe (`| head`) is not an error.
 fn broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()
@@ -99,10 +147,59 @@ fn main() -> ExitCode {
                 }
             };
         }
-        Command::Demo { .. } => ("demo", 7),
+        Command::Demo {
+            drones,
+            out,
+            fault,
+            tension_rate,
+            laps,
+            speed,
+            timeout,
+        } => {
+            let mut opts = slung_hil::demo::DemoOptions::new(drones, out);
+            opts.faults = fault;
+            opts.timeout_s = timeout;
+            if let Some(rate) = tension_rate {
+                opts.plan.tension_rate_m_s = rate;
+            }
+            if let Some(laps) = laps {
+                opts.plan.laps = laps;
+            }
+            if let Some(speed) = speed {
+                opts.plan.circle_speed_m_s = speed;
+            }
+            return match slung_hil::demo::run(&opts) {
+                Ok(true) => ExitCode::SUCCESS,
+                Ok(false) => ExitCode::FAILURE,
+                Err(e) => {
+                    eprintln!("slung-hil demo: {e:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
+        Command::Daemon { config } => return daemon(&config),
         Command::Fly { .. } => ("fly", 9),
         Command::Bridge { .. } => ("bridge", 7),
-        Command::Diagnose { .. } => ("diagnose", 9),
+        Command::Diagnose {
+            train,
+            holdout,
+            json,
+            report,
+            reference_sim,
+        } => {
+            let inputs = slung_hil::diagnose::Inputs {
+                train,
+                holdout,
+                reference_sim,
+            };
+            return match slung_hil::diagnose::cli::run(&inputs, json.as_deref(), report.as_deref()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("slung-hil diagnose: {e:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
     };
     eprintln!("slung-hil {name}: not built yet (issue {issue})");
     ExitCode::FAILURE

@@ -32,6 +32,9 @@ enum Command {
         /// MAVLink 2 signing key (64 hex digits): then only signed messages are accepted.
         #[arg(long, value_name = "HEX")]
         signing_key: Option<String>,
+        /// Send each drone's marker observations (CDR MarkerObservation) to 127.0.0.1:PORT+i-1.
+        #[arg(long, value_name = "PORT")]
+        camera_udp: Option<u16>,
     },
     /// Benchmark the emulated autopilots: CPU for 8 vehicles in real time, lockstep speed for 3.
     ServeBench {
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
             world,
             lockstep,
             signing_key,
+            camera_udp,
         } => {
             let opts = slung_host_sim::serve::ServeOptions {
                 drones,
@@ -63,6 +67,7 @@ fn main() -> ExitCode {
                 world,
                 lockstep,
                 signing_key,
+                camera_udp,
             };
             match slung_host_sim::serve::serve(&opts) {
                 Ok(()) => ExitCode::SUCCESS,

@@ -12,7 +12,16 @@
 //! - `time`: answer `time TIME_US`.
 //! - `rc I posctl` / `rc I offboard`: the pilot of vehicle I flips the RC mode switch out of
 //!   OFFBOARD into POSCTL, or back; answer `ok changed` or `ok unchanged` (e.g. no setpoint stream).
+//! - `cut I SECONDS`: vehicle I's link drops everything, both ways, for SECONDS; answer `ok`.
+//! - `truth`: answer one JSON line, [`crate::px4::Truth`]: `{"time_us","load":{..},"drones":[..]}`
+//!   with positions, velocities and attitudes, armed / landed / nav_state and cable tensions.
 //! - `quit`: stop.
+//!
+//! `--camera-udp PORT` sends each drone's marker observations as CDR-encapsulated
+//! `MarkerObservation` datagrams to 127.0.0.1:(PORT + i - 1) ([`crate::px4::camera_feed`]).
+//!
+//! In-process harnesses use [`RealtimeSim`]: the fleet on its own thread in real time, truth
+//! snapshots on a channel, fault requests the other way.
 //!
 //! In real time the world follows the wall clock and stdin is optional (end of input is ignored).
 //! With `--lockstep`, time stands still between `step` lines and end of input stops the server.
@@ -28,7 +37,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 
 use crate::px4::frame::parse_signing_key;
-use crate::px4::{Fleet, Link, PtyLink, RcSwitch, TICK_US, UdpLink, memory_pair};
+use crate::px4::{CameraFeed, Fleet, Link, PtyLink, RcSwitch, TICK_US, Truth, UdpLink, memory_pair};
 use crate::world::{Scenario, World, WorldConfig};
 
 /// What `slung-sim serve` was asked for.
@@ -41,6 +50,8 @@ pub struct ServeOptions {
     pub lockstep: bool,
     /// 64 hex digits; with it every vehicle signs and accepts only signed messages.
     pub signing_key: Option<String>,
+    /// Send marker observations to 127.0.0.1:(PORT + i - 1).
+    pub camera_udp: Option<u16>,
 }
 
 /// The world `--world FILE` describes (or the default one) with `drones` drones.
@@ -113,11 +124,16 @@ pub fn serve(opts: &ServeOptions) -> anyhow::Result<()> {
     out.flush()?;
     drop(out);
 
+    let mut camera = opts
+        .camera_udp
+        .map(|port| CameraFeed::open(port, opts.drones))
+        .transpose()
+        .context("--camera-udp: opening the camera socket")?;
     let lines = spawn_stdin_reader();
     let result = if opts.lockstep {
-        run_lockstep(&mut fleet, &lines, &stop)
+        run_lockstep(&mut fleet, camera.as_mut(), &lines, &stop)
     } else {
-        run_realtime(&mut fleet, &lines, &stop)
+        run_realtime(&mut fleet, camera.as_mut(), &lines, &stop)
     };
     for path in symlinks {
         let _ = std::fs::remove_file(path);
@@ -143,7 +159,12 @@ enum Control {
     Quit,
 }
 
-fn control(fleet: &mut Fleet, line: &str, lockstep: bool) -> anyhow::Result<Control> {
+fn control(
+    fleet: &mut Fleet,
+    mut camera: Option<&mut CameraFeed>,
+    line: &str,
+    lockstep: bool,
+) -> anyhow::Result<Control> {
     let words: Vec<&str> = line.split_whitespace().collect();
     let answer = match words.as_slice() {
         [] => return Ok(Control::Continue),
@@ -151,10 +172,26 @@ fn control(fleet: &mut Fleet, line: &str, lockstep: bool) -> anyhow::Result<Cont
         ["time"] => format!("time {}", fleet.time_us()),
         ["step", s] if lockstep => match s.parse::<f64>() {
             Ok(seconds) if seconds.is_finite() && seconds >= 0.0 => {
-                fleet.run_for(seconds);
+                let end = fleet.time_us() + (seconds * 1e6).round() as u64;
+                while fleet.time_us() < end {
+                    fleet.tick();
+                    send_markers(fleet, camera.as_deref_mut());
+                }
                 format!("ok {}", fleet.time_us())
             }
             _ => format!("error step: bad seconds {s:?}"),
+        },
+        ["truth"] => serde_json::to_string(&Truth::of(fleet))?,
+        ["cut", i, s] => match (
+            i.parse::<u8>().ok().filter(|i| fleet.vehicle(*i).is_some()),
+            s.parse::<f64>().ok().filter(|s| s.is_finite() && *s >= 0.0),
+        ) {
+            (Some(i), Some(seconds)) => {
+                fleet.cut_link(i, seconds);
+                "ok".to_string()
+            }
+            (None, _) => format!("error cut: no vehicle {i:?}"),
+            (_, None) => format!("error cut: bad seconds {s:?}"),
         },
         ["step", _] => "error step: only with --lockstep".to_string(),
         ["rc", i, to] => {
@@ -180,11 +217,30 @@ fn control(fleet: &mut Fleet, line: &str, lockstep: bool) -> anyhow::Result<Cont
     Ok(Control::Continue)
 }
 
-fn run_lockstep(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &AtomicBool) -> anyhow::Result<()> {
+/// Sends the marker observations the world has queued (or drops them without a feed).
+fn send_markers(fleet: &mut Fleet, camera: Option<&mut CameraFeed>) {
+    let now_us = fleet.time_us();
+    let queue = &mut fleet.world_mut().outputs_mut().marker;
+    match camera {
+        Some(feed) => {
+            for obs in queue.drain() {
+                feed.send(&obs, now_us);
+            }
+        }
+        None => queue.clear(),
+    }
+}
+
+fn run_lockstep(
+    fleet: &mut Fleet,
+    mut camera: Option<&mut CameraFeed>,
+    lines: &mpsc::Receiver<String>,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
     while !stop.load(Ordering::Relaxed) {
         match lines.recv_timeout(Duration::from_millis(50)) {
             Ok(line) => {
-                if let Control::Quit = control(fleet, &line, true)? {
+                if let Control::Quit = control(fleet, camera.as_deref_mut(), &line, true)? {
                     break;
                 }
             }
@@ -200,22 +256,27 @@ pub fn run_realtime_until(fleet: &mut Fleet, stop: &AtomicBool) {
     let start = Instant::now();
     let t0 = fleet.time_us();
     while !stop.load(Ordering::Relaxed) {
-        realtime_ticks(fleet, start, t0);
+        realtime_ticks(fleet, None, start, t0);
         std::thread::sleep(Duration::from_micros(TICK_US / 2));
     }
 }
 
 /// Ticks the fleet so simulated time follows the wall clock; sleeps between ticks.
-fn run_realtime(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &AtomicBool) -> anyhow::Result<()> {
+fn run_realtime(
+    fleet: &mut Fleet,
+    mut camera: Option<&mut CameraFeed>,
+    lines: &mpsc::Receiver<String>,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
     let start = Instant::now();
     let t0 = fleet.time_us();
     while !stop.load(Ordering::Relaxed) {
         while let Ok(line) = lines.try_recv() {
-            if let Control::Quit = control(fleet, &line, false)? {
+            if let Control::Quit = control(fleet, camera.as_deref_mut(), &line, false)? {
                 return Ok(());
             }
         }
-        realtime_ticks(fleet, start, t0);
+        realtime_ticks(fleet, camera.as_deref_mut(), start, t0);
         std::thread::sleep(Duration::from_micros(TICK_US / 2));
     }
     Ok(())
@@ -223,12 +284,101 @@ fn run_realtime(fleet: &mut Fleet, lines: &mpsc::Receiver<String>, stop: &Atomic
 
 /// Runs the ticks that are due by the wall clock. After a stall (e.g. the process was stopped)
 /// it catches up at most half a second, so the world never races.
-fn realtime_ticks(fleet: &mut Fleet, start: Instant, t0_us: u64) {
+fn realtime_ticks(fleet: &mut Fleet, mut camera: Option<&mut CameraFeed>, start: Instant, t0_us: u64) {
     let wall_us = t0_us + start.elapsed().as_micros() as u64;
     let mut ticks = 0;
     while fleet.time_us() + TICK_US <= wall_us && ticks < 500_000 / TICK_US {
         fleet.tick();
+        send_markers(fleet, camera.as_deref_mut());
         ticks += 1;
+    }
+}
+
+/// A fault to inject into a [`RealtimeSim`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SimRequest {
+    /// The pilot of `vehicle` flips its RC mode switch.
+    Rc { vehicle: u8, to: RcSwitch },
+    /// `vehicle`'s link drops everything, both ways, for `seconds`.
+    Cut { vehicle: u8, seconds: f64 },
+}
+
+/// The fleet flying in real time on its own thread: truth snapshots come out on a channel every
+/// `truth_period`, fault requests go in. Dropping it (or [`RealtimeSim::stop`]) stops the thread.
+pub struct RealtimeSim {
+    requests: mpsc::Sender<SimRequest>,
+    truth: mpsc::Receiver<Truth>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<Fleet>>,
+}
+
+impl RealtimeSim {
+    pub fn spawn(mut fleet: Fleet, mut camera: Option<CameraFeed>, truth_period: Duration) -> anyhow::Result<Self> {
+        let (req_tx, req_rx) = mpsc::channel::<SimRequest>();
+        let (truth_tx, truth_rx) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_thread = Arc::clone(&stop);
+        let period_us = (truth_period.as_micros() as u64).max(TICK_US);
+        let thread = std::thread::Builder::new()
+            .name("slung-sim".into())
+            .spawn(move || {
+                let start = Instant::now();
+                let t0 = fleet.time_us();
+                let mut next_truth_us = t0;
+                while !stop_thread.load(Ordering::Relaxed) {
+                    while let Ok(r) = req_rx.try_recv() {
+                        match r {
+                            SimRequest::Rc { vehicle, to } => {
+                                fleet.rc_switch(vehicle, to);
+                            }
+                            SimRequest::Cut { vehicle, seconds } => {
+                                fleet.cut_link(vehicle, seconds);
+                            }
+                        }
+                    }
+                    realtime_ticks(&mut fleet, camera.as_mut(), start, t0);
+                    if fleet.time_us() >= next_truth_us {
+                        next_truth_us = fleet.time_us() + period_us;
+                        // The harness went away: keep flying until told to stop.
+                        let _ = truth_tx.send(Truth::of(&fleet));
+                    }
+                    std::thread::sleep(Duration::from_micros(TICK_US / 2));
+                }
+                fleet
+            })
+            .context("starting the simulator thread")?;
+        Ok(Self {
+            requests: req_tx,
+            truth: truth_rx,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Queues a fault; it takes effect at the next tick.
+    pub fn request(&self, r: SimRequest) {
+        // The thread only ends on stop, so the receiver is alive while `self` is.
+        let _ = self.requests.send(r);
+    }
+
+    /// Truth snapshots, oldest first.
+    pub fn truth(&self) -> &mpsc::Receiver<Truth> {
+        &self.truth
+    }
+
+    /// Stops the thread and hands back the fleet.
+    pub fn stop(mut self) -> Option<Fleet> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.take().and_then(|t| t.join().ok())
+    }
+}
+
+impl Drop for RealtimeSim {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 
@@ -356,7 +506,7 @@ pub fn bench_realtime(drones: u8, wall_s: f64) -> anyhow::Result<ServeBenchCase>
     let start = Instant::now();
     let t0 = fleet.time_us();
     while start.elapsed().as_secs_f64() < wall_s {
-        realtime_ticks(&mut fleet, start, t0);
+        realtime_ticks(&mut fleet, None, start, t0);
         clients.pump(fleet.time_us());
         std::thread::sleep(Duration::from_micros(TICK_US / 2));
     }
@@ -440,16 +590,36 @@ mod tests {
     fn control_lines_step_time_and_flip_the_rc_switch() {
         let (mut fleet, _clients) = bench_fleet(1).unwrap();
         assert!(matches!(
-            control(&mut fleet, "step 0.1", true).unwrap(),
+            control(&mut fleet, None, "step 0.1", true).unwrap(),
             Control::Continue
         ));
         assert_eq!(fleet.time_us(), 100_000);
         // Without an offboard stream the switch back to OFFBOARD changes nothing.
-        control(&mut fleet, "rc 1 offboard", true).unwrap();
+        control(&mut fleet, None, "rc 1 offboard", true).unwrap();
         assert_ne!(
             fleet.vehicle(1).unwrap().commander.nav_state(),
             slung_proto::msg::VehicleStatus::NAVIGATION_STATE_OFFBOARD
         );
-        assert!(matches!(control(&mut fleet, "quit", true).unwrap(), Control::Quit));
+        assert!(matches!(
+            control(&mut fleet, None, "quit", true).unwrap(),
+            Control::Quit
+        ));
+    }
+
+    #[test]
+    fn cut_line_silences_the_vehicle_for_its_duration() {
+        let (mut fleet, clients) = bench_fleet(1).unwrap();
+        control(&mut fleet, None, "cut 1 0.5", true).unwrap();
+        assert!(fleet.link_cut(1));
+        fleet.run_for(0.3);
+        // Nothing reached the client while cut.
+        assert!(clients.peers[0].take().is_empty());
+        fleet.run_for(1.5);
+        assert!(!fleet.link_cut(1));
+        assert!(!clients.peers[0].take().is_empty(), "streams flow again after the cut");
+        // Bad input is answered, not obeyed.
+        control(&mut fleet, None, "cut 9 1", true).unwrap();
+        control(&mut fleet, None, "cut 1 -1", true).unwrap();
+        assert!(!fleet.link_cut(1));
     }
 }

@@ -1,7 +1,7 @@
 //! The world against analytic results: static tensions, pendulum period, catenary, energy, and the
 //! chain's limit as its mass vanishes.
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, UnitQuaternion};
 use slung_host_sim::world::{CableModel, Scenario, Start, V3, World, WorldConfig};
 
 fn config(model: CableModel, drones: u8, start: Start) -> WorldConfig {
@@ -335,4 +335,101 @@ fn load_rests_on_the_ground_with_slack_cables_before_takeoff() {
             world.cable_tension(i).load_end_n
         );
     }
+}
+
+/// Period of small twists of the load under three pinned drones (a trifilar pendulum), from the
+/// load's yaw crossing zero, and the analytic one, 2 pi sqrt(I_z h / (m g r_a r_d)).
+fn torsion_periods(model: CableModel) -> (f64, f64) {
+    let mut cfg = config(model, 3, Start::Hover);
+    cfg.ground.enabled = false;
+    let mut world = World::new(cfg).unwrap();
+    for i in 0..3 {
+        world.set_armed(i, false);
+        world.drone_mut(i).held = true;
+    }
+    let cfg = world.config().clone();
+    let twist = UnitQuaternion::from_euler_angles(0.0, 0.0, 3f64.to_radians());
+    let load = world.load_mut();
+    load.att = twist * load.att;
+    world.relayout_cables();
+    let mut crossings = Vec::new();
+    let mut prev = world.load().att.euler_angles().2;
+    while crossings.len() < 6 && world.time_s() < 20.0 {
+        world.step();
+        let yaw = world.load().att.euler_angles().2;
+        if prev > 0.0 && yaw <= 0.0 {
+            let f = prev / (prev - yaw);
+            crossings.push(world.time_s() - cfg.dt_s * (1.0 - f));
+        }
+        prev = yaw;
+    }
+    assert_eq!(crossings.len(), 6, "the load did not oscillate in yaw: {crossings:?}");
+    let period = (crossings[5] - crossings[0]) / 5.0;
+    let (r_a, r_d) = (cfg.load.attach_radius_m, cfg.formation_radius_m);
+    let l = cfg.cable.length_m;
+    let h = (l * l - (r_d - r_a).powi(2)).sqrt();
+    let m = world.load().mass_kg;
+    let i_z = cfg.load.inertia_kg_m2[2];
+    let expected = std::f64::consts::TAU * (i_z * h / (m * cfg.gravity_m_s2 * r_a * r_d)).sqrt();
+    (period, expected)
+}
+
+#[test]
+fn taut_load_twists_with_the_trifilar_period() {
+    let (period, expected) = torsion_periods(CableModel::Taut);
+    let rel = (period - expected).abs() / expected;
+    assert!(rel < 0.02, "period {period} s vs {expected} s");
+}
+
+#[test]
+fn chain_load_twists_with_the_trifilar_period() {
+    let (period, expected) = torsion_periods(CableModel::Chain);
+    let rel = (period - expected).abs() / expected;
+    assert!(rel < 0.03, "period {period} s vs {expected} s");
+}
+
+#[test]
+fn load_follows_a_formation_turned_by_hand() {
+    // Three pinned drones moved on the hover formation as it turns at the thesis circle's yaw rate
+    // (0.75 rad/s), the rate eased in over 4 s: the suspension's torsional stiffness turns the load
+    // with them, lagging by about the yaw acceleration over the squared torsional frequency.
+    let mut cfg = config(CableModel::Taut, 3, Start::Hover);
+    cfg.ground.enabled = false;
+    let mut world = World::new(cfg).unwrap();
+    let centre = world.load().pos_ned_m;
+    let formation: Vec<_> = (0..3).map(|i| world.formation_offset(i)).collect();
+    for i in 0..3 {
+        world.set_armed(i, false);
+        world.drone_mut(i).held = true;
+    }
+    let (omega, ramp_s) = (0.75, 4.0);
+    let k = std::f64::consts::PI / ramp_s;
+    let mut worst: f64 = 0.0;
+    let mut yaw = 0.0;
+    while world.time_s() < ramp_s + std::f64::consts::TAU / omega {
+        let s = world.time_s();
+        yaw = if s < ramp_s {
+            0.5 * omega * (s - (k * s).sin() / k)
+        } else {
+            0.5 * omega * ramp_s + omega * (s - ramp_s)
+        };
+        let turn = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+        for (i, (off, drone_yaw)) in formation.iter().enumerate() {
+            let d = world.drone_mut(i);
+            d.pos_ned_m = centre + turn * off;
+            d.att = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw + drone_yaw);
+        }
+        world.relayout_cables();
+        world.step();
+        let err = world.load().att.euler_angles().2 - yaw;
+        let err = (err + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        worst = worst.max(err.abs());
+    }
+    assert!(yaw > std::f64::consts::TAU, "turned {yaw} rad");
+    assert!(
+        worst < 0.5f64.to_radians(),
+        "load yaw lagged {} deg",
+        worst.to_degrees()
+    );
+    assert!((world.load().pos_ned_m - centre).norm() < 1e-3);
 }

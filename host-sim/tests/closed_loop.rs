@@ -26,7 +26,6 @@ struct Script {
     t_arm: f64,
     t_lift: f64,
     t_circle: f64,
-    t_circle_end: f64,
     t_lower: f64,
     t_end: f64,
 }
@@ -60,7 +59,6 @@ impl Script {
             t_arm,
             t_lift,
             t_circle,
-            t_circle_end,
             t_lower,
             t_end,
         }
@@ -68,22 +66,7 @@ impl Script {
 
     /// Circle angle, rate and acceleration: rate ramps up, cruises, ramps down; one full turn.
     fn theta(&self, t: f64) -> (f64, f64, f64) {
-        let (w, r) = (self.omega, self.ramp_s);
-        let acc = w / r;
-        let s = (t - self.t_circle).max(0.0);
-        let total = self.t_circle_end - self.t_circle;
-        if s <= 0.0 {
-            (0.0, 0.0, 0.0)
-        } else if s < r {
-            (0.5 * acc * s * s, acc * s, acc)
-        } else if s < total - r {
-            (0.5 * w * r + w * (s - r), w, 0.0)
-        } else if s < total {
-            let q = total - s;
-            (std::f64::consts::TAU - 0.5 * acc * q * q, acc * q, -acc)
-        } else {
-            (std::f64::consts::TAU, 0.0, 0.0)
-        }
+        full_turn(t - self.t_circle, self.omega, self.ramp_s)
     }
 
     fn reference(&self, t: f64) -> Reference {
@@ -124,6 +107,25 @@ impl Script {
             yaw_rate: thd,
             yaw_acc: thdd,
         }
+    }
+}
+
+/// Angle, rate and acceleration `s` seconds into one full turn at `omega`, the rate ramped linearly
+/// up and down over `ramp_s`.
+fn full_turn(s: f64, omega: f64, ramp_s: f64) -> (f64, f64, f64) {
+    let acc = omega / ramp_s;
+    let total = std::f64::consts::TAU / omega + ramp_s;
+    if s <= 0.0 {
+        (0.0, 0.0, 0.0)
+    } else if s < ramp_s {
+        (0.5 * acc * s * s, acc * s, acc)
+    } else if s < total - ramp_s {
+        (0.5 * omega * ramp_s + omega * (s - ramp_s), omega, 0.0)
+    } else if s < total {
+        let q = total - s;
+        (std::f64::consts::TAU - 0.5 * acc * q * q, acc * q, -acc)
+    } else {
+        (std::f64::consts::TAU, 0.0, 0.0)
     }
 }
 
@@ -234,4 +236,77 @@ fn chain_cables_fly_the_same_mission() {
     let (worst, max_lift, _) = fly(CableModel::Chain);
     assert!(max_lift > 1.05, "load only reached {max_lift} m");
     assert!(worst < 0.3, "load strayed {worst} m from its quasi-static position");
+}
+
+fn wrap_pi(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// From a hover, the formation turns a full turn at the thesis circle's rate (1.5 m/s on 2 m,
+/// 0.75 rad/s), in place or while carrying the load round the circle. Each drone feeds forward the
+/// change of its cable's pull as the formation turns (`World::formation_cable_pull_n`): PX4's
+/// integrators hold the pull in NED, and without it the formation shrinks and the load spins.
+/// Returns the largest load yaw error once the rate ramp is over, and the error at the end.
+fn turn_formation(model: CableModel, carry: bool) -> (f64, f64) {
+    let mut s = Scenario::default();
+    s.world.cable = model;
+    s.world.start = Start::Hover;
+    s.world.cable_length_m = 1.0;
+    s.world.formation_radius_m = 0.6;
+    let mut world = World::new(WorldConfig::from_scenario(&s)).unwrap();
+    let (radius_m, omega, ramp_s, t_turn) = (2.0, 1.5 / 2.0, 2.0, 1.0);
+    let t_end = t_turn + std::f64::consts::TAU / omega + ramp_s;
+    let start = world.load().pos_ned_m;
+    let pulls: Vec<V3> = (0..3).map(|i| world.formation_cable_pull_n(i)).collect();
+    let (mut worst, mut t): (f64, f64) = (0.0, 0.0);
+    while t < t_end + 3.0 {
+        t += 0.01;
+        let (th, thd, thdd) = full_turn(t - t_turn, omega, ramp_s);
+        let mut r = Reference {
+            p: start,
+            v: V3::zeros(),
+            a: V3::zeros(),
+            yaw: th,
+            yaw_rate: thd,
+            yaw_acc: thdd,
+        };
+        if carry {
+            r.p += V3::new(radius_m * (th.cos() - 1.0), radius_m * th.sin(), 0.0);
+            r.v = V3::new(-th.sin(), th.cos(), 0.0) * (radius_m * thd);
+            r.a = V3::new(
+                -radius_m * (th.cos() * thd * thd + th.sin() * thdd),
+                radius_m * (-th.sin() * thd * thd + th.cos() * thdd),
+                0.0,
+            );
+        }
+        let turn = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, th);
+        for (i, pull) in pulls.iter().enumerate() {
+            let mut sp = drone_setpoint(&world, i, &r);
+            let ff = -(turn * pull - pull) / world.drone(i).mass_kg;
+            for (a, f) in sp.acceleration.iter_mut().zip(ff.iter()) {
+                *a += *f as f32;
+            }
+            world.set_setpoint(i, sp);
+        }
+        world.run_until(t);
+        if t > t_turn + ramp_s + 1.0 {
+            worst = worst.max(wrap_pi(world.load().att.euler_angles().2 - th).abs());
+        }
+    }
+    let last = wrap_pi(world.load().att.euler_angles().2).abs();
+    (worst, last)
+}
+
+#[test]
+fn load_yaw_follows_a_formation_turning_in_place() {
+    let (worst, last) = turn_formation(CableModel::Taut, false);
+    assert!(worst < 4f64.to_radians(), "load yaw lagged {} deg", worst.to_degrees());
+    assert!(last < 1f64.to_radians(), "load yaw ended {} deg off", last.to_degrees());
+}
+
+#[test]
+fn load_yaw_follows_a_formation_turning_round_the_thesis_circle() {
+    let (worst, last) = turn_formation(CableModel::Chain, true);
+    assert!(worst < 4f64.to_radians(), "load yaw lagged {} deg", worst.to_degrees());
+    assert!(last < 1f64.to_radians(), "load yaw ended {} deg off", last.to_degrees());
 }

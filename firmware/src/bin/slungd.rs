@@ -3,13 +3,19 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use slung_firmware::daemon::{self, DaemonConfig};
 
 /// The slung daemon for one drone: MAVLink to its Pixhawk, Zenoh to its peers.
 #[derive(Parser, Debug)]
 #[command(name = "slungd", version, about)]
 struct Args {
     /// Run the daemon with this TOML configuration.
-    #[arg(long, value_name = "FILE", conflicts_with = "check_config")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with = "check_config",
+        required_unless_present = "check_config"
+    )]
     config: Option<PathBuf>,
     /// Validate this TOML configuration and exit.
     #[arg(long, value_name = "FILE")]
@@ -18,14 +24,34 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let what = match (&args.config, &args.check_config) {
-        (_, Some(path)) => format!("--check-config {}", path.display()),
-        (Some(path), None) => format!("--config {}", path.display()),
-        (None, None) => {
-            eprintln!("slungd: give --config FILE or --check-config FILE (see --help)");
-            return ExitCode::from(2);
+    if let Some(path) = args.check_config {
+        return match DaemonConfig::from_file(&path) {
+            Ok(_) => {
+                println!("{}: ok", path.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
+    let Some(path) = args.config else {
+        // clap enforces --config or --check-config.
+        return ExitCode::from(2);
+    };
+    let config = match DaemonConfig::from_file(&path) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
         }
     };
-    eprintln!("slungd {what}: the daemon is not built yet (issue 7)");
-    ExitCode::FAILURE
+    match daemon::run(config) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("slungd: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

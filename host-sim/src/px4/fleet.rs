@@ -37,6 +37,8 @@ pub struct Fleet {
     time_us: u64,
     unix_start_us: u64,
     buf: Vec<u8>,
+    /// Per vehicle: until this time its link drops everything, both ways (fault injection).
+    cut_until_us: Vec<u64>,
 }
 
 impl Fleet {
@@ -70,6 +72,7 @@ impl Fleet {
             time_us,
             unix_start_us,
             buf: vec![0u8; 8192],
+            cut_until_us: vec![0; n],
         })
     }
 
@@ -120,6 +123,30 @@ impl Fleet {
         self.vehicles[i].commander.rc_switch(to, self.time_us, &snap.state)
     }
 
+    /// Cuts vehicle `system_id`'s link for `seconds` from now: what either side sends is lost, as
+    /// when a cable comes loose. Returns false for an unknown vehicle or a bad duration.
+    pub fn cut_link(&mut self, system_id: u8, seconds: f64) -> bool {
+        let Some(slot) = usize::from(system_id)
+            .checked_sub(1)
+            .and_then(|i| self.cut_until_us.get_mut(i))
+        else {
+            return false;
+        };
+        if !(seconds.is_finite() && seconds >= 0.0) {
+            return false;
+        }
+        *slot = self.time_us + (seconds * 1e6).round() as u64;
+        true
+    }
+
+    /// Whether vehicle `system_id`'s link is cut now.
+    pub fn link_cut(&self, system_id: u8) -> bool {
+        usize::from(system_id)
+            .checked_sub(1)
+            .and_then(|i| self.cut_until_us.get(i))
+            .is_some_and(|until| self.time_us < *until)
+    }
+
     /// What vehicle `i` (0-based) knows about itself now.
     pub fn snapshot(&self, i: usize) -> Snapshot {
         let odometry = match &self.odometry[i] {
@@ -158,12 +185,16 @@ impl Fleet {
         let n = self.vehicles.len();
         for i in 0..n {
             let snap = self.snapshot(i);
+            let cut = self.time_us < self.cut_until_us[i];
             loop {
                 let got = self.links[i].recv(&mut self.buf);
                 if got == 0 {
                     break;
                 }
-                self.vehicles[i].receive(&self.buf[..got], &snap);
+                // A cut link still drains what arrives, so nothing stale is delivered after it.
+                if !cut {
+                    self.vehicles[i].receive(&self.buf[..got], &snap);
+                }
             }
             let v = &mut self.vehicles[i];
             let (armed, sp) = v.commander.update(self.time_us, &snap.state, &v.params);
@@ -193,7 +224,9 @@ impl Fleet {
             v.poll(&snap);
             let out = v.output();
             if !out.is_empty() {
-                self.links[i].send(out);
+                if self.time_us >= self.cut_until_us[i] {
+                    self.links[i].send(out);
+                }
                 out.clear();
             }
         }

@@ -8,11 +8,14 @@
 //! - [`server`]: one autopilot's MAVLink server (commands and acks, params, time sync, setpoints).
 //! - [`links`]: pseudo-terminal, UDP and in-memory links.
 //! - [`fleet`]: N autopilots flying one shared [`crate::world::World`], ticked in real time or lockstep.
+//! - [`truth`]: the world's true state for harnesses that score a flight.
+//! - [`camera_feed`]: each drone's marker observations as UDP datagrams to its daemon.
 //!
 //! The state kept is PX4's uORB messages (`slung_proto::msg`), and the MAVLink mapping is
 //! `slung_proto::mavlink_map`; only messages without a proto counterpart (SYS_STATUS,
 //! HIGHRES_IMU, SYSTEM_TIME, TIMESYNC, PARAM_*, SET_ATTITUDE_TARGET, COMMAND_INT) are built here.
 
+pub mod camera_feed;
 pub mod commander;
 pub mod fleet;
 pub mod frame;
@@ -20,8 +23,11 @@ pub mod links;
 pub mod params;
 pub mod server;
 pub mod streams;
+pub mod truth;
 
+pub use camera_feed::CameraFeed;
 pub use commander::{Commander, RcSwitch, VehicleState};
 pub use fleet::{Fleet, FleetError, TICK_US};
 pub use links::{Link, MemoryLink, MemoryPeer, PtyLink, UdpLink, memory_pair};
 pub use server::{Snapshot, Vehicle};
+pub use truth::{BodyTruth, DroneTruth, Truth};

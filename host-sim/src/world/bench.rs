@@ -1,5 +1,10 @@
 //! The world benchmark behind `slung-sim bench` (DESIGN.md §6): each case flies a formation in
-//! hover for a fixed simulated time on one thread and reports the real-time factor.
+//! hover for a fixed simulated time on one thread and reports the real-time factor, by the wall
+//! clock and by the thread's CPU time (on a loaded machine the two differ several-fold).
+//!
+//! Stable per-step costs come from instruction counts: `valgrind --tool=callgrind
+//! --dump-after='slung_host_sim::world::bench::run_case' slung-sim bench --json` writes one profile
+//! per case, in the order of [`default_cases`]; its total over `sim_s / dt_s` is the count per step.
 
 use std::time::Instant;
 
@@ -17,6 +22,23 @@ pub struct BenchCase {
     pub sim_s: f64,
     pub wall_s: f64,
     pub realtime_factor: f64,
+    /// CPU time of the benchmarking thread, s: on a shared, loaded machine the wall clock also
+    /// counts the time other processes held the core.
+    pub cpu_s: f64,
+    /// Simulated over CPU seconds: the real-time factor one otherwise idle core would give.
+    pub cpu_realtime_factor: f64,
+}
+
+/// CPU time used by the calling thread so far, s (NaN where the OS does not say).
+fn thread_cpu_s() -> f64 {
+    use nix::sys::resource::{UsageWho, getrusage};
+    match getrusage(UsageWho::RUSAGE_THREAD) {
+        Ok(u) => {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        }
+        Err(_) => f64::NAN,
+    }
 }
 
 /// One benchmark case to run.
@@ -90,6 +112,7 @@ pub fn run_case(spec: &CaseSpec) -> anyhow::Result<BenchCase> {
         .map(|i| (world.drone(i).pos_ned_m, world.drone_yaw_rad(i)))
         .collect();
     let t0 = Instant::now();
+    let cpu0 = thread_cpu_s();
     let ticks = (sim_s / 0.01).round() as u64;
     for tick in 1..=ticks {
         let t = tick as f64 * 0.01;
@@ -108,6 +131,7 @@ pub fn run_case(spec: &CaseSpec) -> anyhow::Result<BenchCase> {
         out.marker.clear();
     }
     let wall_s = t0.elapsed().as_secs_f64();
+    let cpu_s = thread_cpu_s() - cpu0;
     let load = world.load().pos_ned_m;
     anyhow::ensure!(
         load.iter().all(|v| v.is_finite()),
@@ -122,5 +146,7 @@ pub fn run_case(spec: &CaseSpec) -> anyhow::Result<BenchCase> {
         sim_s: world.time_s(),
         wall_s,
         realtime_factor: world.time_s() / wall_s,
+        cpu_s,
+        cpu_realtime_factor: world.time_s() / cpu_s,
     })
 }

@@ -9,6 +9,12 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 pub type V3 = Vector3<f64>;
 
+/// Whether every component is zero (cheaper than comparing with `V3::zeros()` element-wise).
+#[inline]
+pub(crate) fn is_zero(v: &V3) -> bool {
+    v.x == 0.0 && v.y == 0.0 && v.z == 0.0
+}
+
 /// A rigid body: pose in NED, attitude body (FRD) to NED, body rates in FRD.
 #[derive(Debug, Clone)]
 pub struct RigidBody {
@@ -79,14 +85,13 @@ impl RigidBody {
         if self.held {
             return Matrix3::zeros();
         }
-        let d = [
-            1.0 / self.inertia_kg_m2.x,
-            1.0 / self.inertia_kg_m2.y,
-            1.0 / self.inertia_kg_m2.z,
-        ];
-        Matrix3::from_fn(|i, j| {
-            rot[(i, 0)] * d[0] * rot[(j, 0)] + rot[(i, 1)] * d[1] * rot[(j, 1)] + rot[(i, 2)] * d[2] * rot[(j, 2)]
-        })
+        // R diag(d) R^T with the columns of R scaled first: a fixed-size product nalgebra unrolls.
+        let scaled = Matrix3::from_columns(&[
+            rot.column(0) / self.inertia_kg_m2.x,
+            rot.column(1) / self.inertia_kg_m2.y,
+            rot.column(2) / self.inertia_kg_m2.z,
+        ]);
+        scaled * rot.transpose()
     }
 
     /// Free motion over `dt_s` under the accumulated force and torque plus gravity.
@@ -140,7 +145,7 @@ impl RigidBody {
 
     /// Folds the pending corrections into position and attitude.
     pub(crate) fn commit(&mut self) {
-        if self.pending_dx == V3::zeros() && self.pending_dtheta == V3::zeros() {
+        if is_zero(&self.pending_dx) && is_zero(&self.pending_dtheta) {
             return;
         }
         self.pos_ned_m += self.pending_dx;

@@ -52,6 +52,10 @@
 //!   stretch); use `elastic` or a stiffness effect for a springy snap.
 //! - The controller sees the true state (PX4 flies on its EKF output; sensor latency and noise
 //!   apply to the odometry the world reports, not to the cascade).
+//! - As in PX4, the cascade holds the cables' pull with NED velocity integrators, so a formation
+//!   that yaws without feeding the pull forward shrinks and stops turning the load (the suspension
+//!   itself follows: tests `load_follows_a_formation_turned_by_hand`, trifilar period within 0.3 %).
+//!   [`World::formation_cable_pull_n`] gives the pull to feed forward.
 
 pub mod air;
 pub mod bench;
@@ -171,6 +175,27 @@ impl World {
         (V3::new(r * th.cos(), r * th.sin(), z), th + std::f64::consts::PI)
     }
 
+    /// Pull of cable `i` on drone `i` when the formation hovers in its nominal shape, in the load's
+    /// yaw frame (rotate it by the formation's yaw for NED), N.
+    ///
+    /// PX4's cascade holds a steady pull with its velocity integrators, which live in NED: when the
+    /// formation turns, the held pull no longer points along the cable, the drones are dragged
+    /// inwards (the formation shrinks and loses its torsional stiffness, and the load stops
+    /// following the turn). A formation that yaws must feed this pull forward as an acceleration
+    /// setpoint, `-(R(yaw) - R(yaw0)) pull / m` relative to the heading the integrators settled at.
+    pub fn formation_cable_pull_n(&self, i: usize) -> V3 {
+        let n = self.cfg.drones;
+        let (off, yaw) = self.formation_offset(i);
+        let attach_drone =
+            off + nalgebra::Rotation3::from_euler_angles(0.0, 0.0, yaw) * V3::from(self.cfg.drone_attach_frd_m);
+        let dir = (self.cfg.load.attachment_frd(i, n) - attach_drone).normalize();
+        if dir.z > 1e-3 {
+            dir * (self.load.mass_kg * self.cfg.gravity_m_s2 / n as f64 / dir.z)
+        } else {
+            V3::zeros()
+        }
+    }
+
     fn place_start(&mut self) {
         let n = self.cfg.drones;
         let g = self.cfg.gravity_m_s2;
@@ -194,16 +219,9 @@ impl World {
                 let total = self.cfg.drone.max_rotor_thrust_n() * 4.0 * self.cfg.thrust_scale;
                 for i in 0..n {
                     let (off, yaw) = self.formation_offset(i);
-                    let attach_load = self.load.pos_ned_m + self.cfg.load.attachment_frd(i, n);
+                    let cable = self.formation_cable_pull_n(i);
                     let b = &mut self.drones[i];
                     b.pos_ned_m = self.load.pos_ned_m + off;
-                    let to_load = attach_load - (b.pos_ned_m + V3::from(self.cfg.drone_attach_frd_m));
-                    let dir = to_load.normalize();
-                    let cable = if dir.z > 1e-3 {
-                        dir * (self.load.mass_kg * g / n as f64 / dir.z)
-                    } else {
-                        V3::zeros()
-                    };
                     let thrust = -(V3::new(0.0, 0.0, b.mass_kg * g) + cable);
                     let thrust_n = thrust / total;
                     b.att = controller::bodyz_to_attitude(&(-thrust_n.normalize()), yaw);

@@ -175,7 +175,8 @@ impl Cables {
         let km1 = self.k - 1;
         let has_mass = self.node_mass_kg > 0.0;
         let dv_gravity = gravity_m_s2 * dt_s;
-        let drag = density * self.node_drag;
+        // Drag per unit speed and node mass, times the step.
+        let drag_dt = density * self.node_drag / self.node_mass_kg * dt_s;
         let cables = self
             .p_pos
             .chunks_exact_mut(km1)
@@ -199,8 +200,8 @@ impl Cables {
                         } else {
                             rel
                         };
-                        let c_drag = drag * perp.norm() / self.node_mass_kg;
-                        v -= perp * (c_drag * dt_s / (1.0 + c_drag * dt_s));
+                        let c = drag_dt * perp.norm();
+                        v -= perp * (c / (1.0 + c));
                     }
                 }
                 prev_pos[j] = pos[j];

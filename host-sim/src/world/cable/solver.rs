@@ -10,7 +10,7 @@
 //! 1.6 kg load on 1 g chain nodes, which Gauss-Seidel projection would leave stretched).
 //! Multipliers are clamped so no segment pushes; slack segments drop out of the system.
 
-use super::super::body::{RigidBody, V3};
+use super::super::body::{RigidBody, V3, is_zero};
 use super::Cables;
 
 /// One segment's linearisation, multipliers and solver state.
@@ -59,6 +59,8 @@ impl Default for Segment {
 pub struct Scratch {
     r_drone: Vec<V3>,
     r_load: Vec<V3>,
+    /// Single-segment cables: the drone's inverse inertia times its lever arm cross direction.
+    irn_drone: Vec<V3>,
     /// Per cable at the load: lever arm cross direction, and the load's inverse inertia times it.
     rn_load: Vec<V3>,
     irn_load: Vec<V3>,
@@ -74,6 +76,7 @@ impl Scratch {
         Self {
             r_drone: vec![V3::zeros(); n],
             r_load: vec![V3::zeros(); n],
+            irn_drone: vec![V3::zeros(); n],
             rn_load: vec![V3::zeros(); n],
             irn_load: vec![V3::zeros(); n],
             base_s: vec![0.0; n * n],
@@ -139,6 +142,10 @@ impl Cables {
     /// violations are re-evaluated each iteration. That keeps the matrix symmetric and the scheme
     /// symplectic, so an undamped system keeps its energy.
     pub(crate) fn solve(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64, iterations: usize) {
+        if self.k == 1 {
+            self.solve_single(drones, load, dt_s, iterations);
+            return;
+        }
         let (n, k) = (self.n, self.k);
         let alpha_t = self.compliance / (dt_s * dt_s);
         let w_node = if k > 1 { 1.0 / self.node_mass_kg } else { 0.0 };
@@ -167,11 +174,17 @@ impl Cables {
                 .zip(&self.load_attach_frd);
             for (c, ((segs, drone), load_attach)) in cables.enumerate() {
                 let nodes = &self.p_pos[c * km1..(c + 1) * km1];
-                // Violations at the current iterate and the active set. A linearisation at the
-                // current iterate has just measured them.
-                let measured = !shake && iteration > 0;
-                let mut a = drone.corrected_offset(&self.drone_attach_frd).1;
-                let last_point = load.corrected_offset(load_attach).1;
+                // Violations at the current iterate and the active set. Chains linearise at the
+                // current iterate, which has just measured them.
+                let measured = !shake;
+                let (mut a, last_point) = if measured {
+                    (V3::zeros(), V3::zeros())
+                } else {
+                    (
+                        drone.corrected_offset(&self.drone_attach_frd).1,
+                        load.corrected_offset(load_attach).1,
+                    )
+                };
                 for (s, seg) in segs.iter_mut().enumerate() {
                     let cval = if measured {
                         seg.stretch_m
@@ -198,15 +211,16 @@ impl Cables {
                     } else {
                         (1.0, 0.0)
                     };
-                    let m = diag - e_prev * cp_prev;
-                    let y = (rhs - e_prev * y_prev) / m;
+                    // One division per row: the reciprocal serves y, c' and z.
+                    let inv_m = 1.0 / (diag - e_prev * cp_prev);
+                    let y = (rhs - e_prev * y_prev) * inv_m;
                     if s < km1 {
                         let off = if seg.active && segs[s + 1].active {
                             seg.base_off
                         } else {
                             0.0
                         };
-                        let cp = off / m;
+                        let cp = off * inv_m;
                         segs[s].cprime = cp;
                         segs[s].y = y;
                         (e_prev, cp_prev) = (off, cp);
@@ -214,7 +228,7 @@ impl Cables {
                         // The unit right-hand side sits in the last row only.
                         segs[s].cprime = 0.0;
                         segs[s].y = y;
-                        segs[s].z = 1.0 / m;
+                        segs[s].z = inv_m;
                     }
                     y_prev = y;
                 }
@@ -277,6 +291,128 @@ impl Cables {
         load.commit();
     }
 
+    /// [`Cables::solve`] for single-segment cables (`taut`, `elastic`): the system is the N x N
+    /// matrix on the N multipliers itself (no nodes, no Thomas sweeps), linearised once at the start
+    /// of the step (SHAKE) with every lever-arm product kept for the corrections.
+    fn solve_single(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64, iterations: usize) {
+        let n = self.n;
+        let alpha_t = self.compliance / (dt_s * dt_s);
+        let load_inv_i = load.prev_inv_inertia_world;
+        let load_inv_m = load.inv_mass();
+        let sc = &mut self.scratch;
+        let segs = &mut self.segs[..n];
+        for (c, ((seg, drone), attach)) in segs
+            .iter_mut()
+            .zip(drones.iter())
+            .zip(&self.load_attach_frd)
+            .enumerate()
+        {
+            let r_d = drone.prev_rot * self.drone_attach_frd;
+            let r_l = load.prev_rot * attach;
+            let d = (load.prev_pos + r_l) - (drone.prev_pos + r_d);
+            let len = d.norm();
+            seg.lambda = 0.0;
+            if len <= 1e-9 {
+                seg.base_diag = 0.0;
+                sc.irn_drone[c] = V3::zeros();
+                sc.rn_load[c] = V3::zeros();
+                sc.irn_load[c] = V3::zeros();
+                continue;
+            }
+            let dir = d * (1.0 / len);
+            seg.dir = dir;
+            let rn_d = r_d.cross(&dir);
+            let irn_d = drone.prev_inv_inertia_world * rn_d;
+            let w_d = if drone.held {
+                0.0
+            } else {
+                drone.inv_mass() + rn_d.dot(&irn_d)
+            };
+            let rn_l = r_l.cross(&dir);
+            let irn_l = load_inv_i * rn_l;
+            let w_l = if load.held { 0.0 } else { load_inv_m + rn_l.dot(&irn_l) };
+            seg.base_diag = w_d + w_l + alpha_t;
+            sc.irn_drone[c] = irn_d;
+            sc.rn_load[c] = rn_l;
+            sc.irn_load[c] = irn_l;
+        }
+        let coupled = !load.held && n > 1;
+        if coupled {
+            for c in 0..n {
+                for c2 in 0..n {
+                    sc.base_s[c * n + c2] = if c == c2 {
+                        0.0
+                    } else {
+                        load_inv_m * segs[c].dir.dot(&segs[c2].dir) + sc.rn_load[c].dot(&sc.irn_load[c2])
+                    };
+                }
+            }
+        }
+        let near_m = -1e-3 * self.seg_len_m;
+        for _ in 0..iterations {
+            // Violations at the current iterate, the active set and the right-hand side.
+            for (c, (seg, drone)) in segs.iter_mut().zip(drones.iter()).enumerate() {
+                let a = drone.corrected_offset(&self.drone_attach_frd).1;
+                let b = load.corrected_offset(&self.load_attach_frd[c]).1;
+                let cval = (b - a).norm() - self.seg_len_m;
+                seg.stretch_m = cval;
+                // As for chains: a segment taut last step stays in while within a hair of its length.
+                let near = cval > near_m && seg.taut_prev;
+                seg.active = seg.base_diag > 1e-12 && (cval > 0.0 || seg.lambda < 0.0 || near);
+                sc.b[c] = if seg.active { -cval - alpha_t * seg.lambda } else { 0.0 };
+            }
+            if coupled {
+                // Inactive rows are identity rows with a zero right-hand side and no coupling.
+                for c in 0..n {
+                    let active = segs[c].active;
+                    for c2 in 0..n {
+                        sc.m_mat[c * n + c2] = if c == c2 {
+                            if active { segs[c].base_diag } else { 1.0 }
+                        } else if active && segs[c2].active {
+                            sc.base_s[c * n + c2]
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+                spd_solve(n, &mut sc.m_mat, &mut sc.b, &mut sc.x);
+            } else {
+                for (x, (b, seg)) in sc.x.iter_mut().zip(sc.b.iter().zip(segs.iter())) {
+                    *x = if seg.active { b / seg.base_diag } else { 0.0 };
+                }
+            }
+            let mut load_dx = V3::zeros();
+            let mut load_dth = V3::zeros();
+            for (c, (seg, drone)) in segs.iter_mut().zip(drones.iter_mut()).enumerate() {
+                let dl = if seg.active { sc.x[c] } else { 0.0 };
+                // Tension only: the accumulated multiplier stays <= 0.
+                let new = (seg.lambda + dl).min(0.0);
+                let dl = new - seg.lambda;
+                seg.dlambda = dl;
+                seg.lambda = new;
+                if dl == 0.0 {
+                    continue;
+                }
+                // The drone end is pulled along -dir, the load end along +dir.
+                if !drone.held {
+                    drone.apply_correction(&(seg.dir * (-drone.inv_mass() * dl)), &(sc.irn_drone[c] * -dl));
+                }
+                load_dx += seg.dir * (load_inv_m * dl);
+                load_dth += sc.irn_load[c] * dl;
+            }
+            if !load.held && (!is_zero(&load_dx) || !is_zero(&load_dth)) {
+                load.apply_correction(&load_dx, &load_dth);
+            }
+        }
+        for seg in segs.iter_mut() {
+            seg.taut_prev = seg.lambda < 0.0;
+        }
+        for d in drones.iter_mut() {
+            d.commit();
+        }
+        load.commit();
+    }
+
     /// Directions, lever arms and the constant parts of the system matrix, at the start of the step
     /// (`at_start`) or at the current iterate.
     fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64, at_start: bool) {
@@ -315,7 +451,7 @@ impl Cables {
                     seg.stretch_m = len - self.seg_len_m;
                 }
                 if len > 1e-9 {
-                    let dir = d / len;
+                    let dir = d * (1.0 / len);
                     seg.dir = dir;
                     let wa = if s == 0 {
                         body_w(drone, &drone.prev_inv_inertia_world, &r_d, &dir)
@@ -392,7 +528,7 @@ impl Cables {
                 *node += (sa.dir * sa.dlambda - sb.dir * sb.dlambda) * w_node;
             }
         }
-        if load_dx != V3::zeros() || load_dth != V3::zeros() {
+        if !is_zero(&load_dx) || !is_zero(&load_dth) {
             load.apply_correction(&load_dx, &load_dth);
         }
     }
@@ -410,7 +546,7 @@ impl Cables {
         // Interior segments all see the same mobility, so their damper is the same.
         let c_of = |w: f64| 2.0 * self.damping_ratio * (1.0 / (self.compliance * w)).sqrt();
         let w_interior = w_node + w_node;
-        let denom_interior = w_interior + 1.0 / (c_of(w_interior) * dt_s);
+        let inv_denom_interior = 1.0 / (w_interior + 1.0 / (c_of(w_interior) * dt_s));
         let cables = self.segs.chunks_exact_mut(k).zip(drones.iter_mut());
         for (c, (segs, drone)) in cables.enumerate() {
             if !damp {
@@ -480,7 +616,7 @@ impl Cables {
                 }
                 let dir = seg.dir;
                 let v_rel = (vel[j + 1] - vel[j]).dot(&dir);
-                let p = -v_rel / denom_interior;
+                let p = -v_rel * inv_denom_interior;
                 seg.damp_impulse = p;
                 vel[j] -= dir * (p * w_node);
                 vel[j + 1] += dir * (p * w_node);

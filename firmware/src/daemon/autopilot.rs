@@ -1,0 +1,246 @@
+//! The MAVLink link to the autopilot: frames in, mapped to the core's inputs with
+//! `slung_proto::mavlink_map`; the core's outputs mapped back and written as MAVLink 2 frames.
+//!
+//! Only frames from the autopilot (system id = `core.drone_id`, component =
+//! `core.offboard.target_component`) become inputs; every frame read is offered to the GCS
+//! forwarder untouched. Telemetry timestamps are kept on the autopilot's clock (the core detects
+//! reboots from it): messages without a time of their own get the autopilot time last seen plus
+//! the local time elapsed since.
+
+use std::time::Instant;
+
+use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType};
+use mavlink::{AsyncMavlinkReader, MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavHeader, Message as _};
+use slung_proto::mavlink_map as map;
+use slung_proto::msg::{
+    BatteryStatus, OffboardControlMode, TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck,
+    VehicleLandDetected, VehicleLocalPosition, VehicleOdometry, VehicleStatus,
+};
+use tokio::sync::mpsc;
+
+use super::config::Connection;
+use super::link;
+
+/// Telemetry buffered between the framer and the run loop.
+const TELEMETRY_QUEUE: usize = 512;
+
+/// One autopilot message, as the core takes it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Telemetry {
+    Status(VehicleStatus),
+    LocalPosition(VehicleLocalPosition),
+    Attitude(VehicleAttitude),
+    Odometry(VehicleOdometry),
+    LandDetected(VehicleLandDetected),
+    Battery(BatteryStatus),
+    Ack(VehicleCommandAck),
+}
+
+/// Our end of the autopilot link: writes frames as (drone_id, our component).
+pub struct Autopilot {
+    out: mpsc::Sender<Vec<u8>>,
+    header: MavHeader,
+    target_system: u8,
+    target_component: u8,
+}
+
+/// Who we are and whom we listen to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ids {
+    pub drone_id: u8,
+    pub our_component: u8,
+    pub autopilot_component: u8,
+}
+
+impl Autopilot {
+    /// Opens the link; telemetry arrives on the receiver, every raw frame also on `raw_tap`.
+    pub fn open(
+        connection: Connection,
+        ids: Ids,
+        raw_tap: Option<mpsc::Sender<Vec<u8>>>,
+    ) -> (Autopilot, mpsc::Receiver<Telemetry>) {
+        let link = link::spawn("autopilot", connection);
+        let (tx, rx) = mpsc::channel(TELEMETRY_QUEUE);
+        tokio::spawn(read_frames(link.reader, ids, tx, raw_tap));
+        let autopilot = Autopilot {
+            out: link.writer,
+            header: MavHeader {
+                system_id: u32::from(ids.drone_id),
+                component_id: ids.our_component,
+                sequence: 0,
+            },
+            target_system: ids.drone_id,
+            target_component: ids.autopilot_component,
+        };
+        (autopilot, rx)
+    }
+
+    /// A sender for raw frames from elsewhere (QGroundControl) to the autopilot.
+    pub fn raw_sender(&self) -> mpsc::Sender<Vec<u8>> {
+        self.out.clone()
+    }
+
+    /// Writes one message as a MAVLink 2 frame; a full queue drops it (the link is down or slow).
+    pub fn send(&mut self, message: &MavMessage) {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message(self.header, message);
+        self.header.sequence = self.header.sequence.wrapping_add(1);
+        if self.out.try_send(raw.raw_bytes().to_vec()).is_err() {
+            tracing::debug!(
+                message_id = message.message_id(),
+                "autopilot link queue full, frame dropped"
+            );
+        }
+    }
+
+    /// Our HEARTBEAT: an onboard controller, active.
+    pub fn heartbeat(&mut self) {
+        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }));
+    }
+
+    /// A vehicle command as COMMAND_LONG (SET_MESSAGE_INTERVAL included).
+    pub fn command(&mut self, command: &VehicleCommand) {
+        match map::command_to_mavlink(command) {
+            Ok(c) => self.send(&MavMessage::COMMAND_LONG(c)),
+            Err(e) => tracing::warn!(command = command.command, error = %e, "vehicle command not sent"),
+        }
+    }
+
+    /// The setpoint as SET_POSITION_TARGET_LOCAL_NED, masked by the control mode.
+    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) {
+        let data = map::setpoint_to_mavlink(setpoint, mode, self.target_system, self.target_component);
+        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(data));
+    }
+}
+
+/// Maps autopilot frames to telemetry, keeping its clock.
+pub struct Mapper {
+    ids: Ids,
+    /// The autopilot's clock last seen, and when (local).
+    clock: Option<(u64, Instant)>,
+}
+
+impl Mapper {
+    pub fn new(ids: Ids) -> Self {
+        Self { ids, clock: None }
+    }
+
+    fn saw_clock(&mut self, autopilot_us: u64) {
+        if autopilot_us != 0 {
+            self.clock = Some((autopilot_us, Instant::now()));
+        }
+    }
+
+    /// The autopilot's time now, as best known (0 before any timestamped message).
+    fn autopilot_now_us(&self) -> u64 {
+        self.clock
+            .map(|(t, at)| t + at.elapsed().as_micros() as u64)
+            .unwrap_or(0)
+    }
+
+    /// Whether a frame comes from our autopilot.
+    pub fn accepts(&self, system_id: u32, component_id: u8) -> bool {
+        system_id == u32::from(self.ids.drone_id) && component_id == self.ids.autopilot_component
+    }
+
+    /// The telemetry one of our autopilot's messages carries, if the core takes it.
+    pub fn map(&mut self, message: &MavMessage, system_id: u8, component_id: u8) -> Option<Telemetry> {
+        match message {
+            MavMessage::HEARTBEAT(h) => {
+                // Only the autopilot's own heartbeat describes the vehicle.
+                match map::status_from_heartbeat(h, system_id, component_id, self.autopilot_now_us()) {
+                    Ok(s) => Some(Telemetry::Status(s)),
+                    Err(e) => {
+                        tracing::debug!(error = %e, "HEARTBEAT not mapped");
+                        None
+                    }
+                }
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                let p = map::local_position_from_mavlink(p);
+                self.saw_clock(p.timestamp);
+                Some(Telemetry::LocalPosition(p))
+            }
+            MavMessage::ATTITUDE_QUATERNION(a) => {
+                let (a, _rates) = map::attitude_from_mavlink(a);
+                self.saw_clock(a.timestamp);
+                Some(Telemetry::Attitude(a))
+            }
+            MavMessage::ODOMETRY(o) => {
+                let mut o = map::odometry_from_mavlink(o, 0);
+                // On the autopilot's clock, like the other telemetry.
+                o.timestamp = o.timestamp_sample;
+                self.saw_clock(o.timestamp);
+                Some(Telemetry::Odometry(o))
+            }
+            MavMessage::EXTENDED_SYS_STATE(s) => Some(Telemetry::LandDetected(
+                map::land_detected_from_extended_sys_state(s, self.autopilot_now_us()),
+            )),
+            MavMessage::BATTERY_STATUS(b) => Some(Telemetry::Battery(map::battery_status_from_mavlink(
+                b,
+                self.autopilot_now_us(),
+            ))),
+            MavMessage::COMMAND_ACK(a) => Some(Telemetry::Ack(map::command_ack_from_mavlink(
+                a,
+                self.autopilot_now_us(),
+            ))),
+            _ => None,
+        }
+    }
+}
+
+async fn read_frames(
+    reader: tokio::io::DuplexStream,
+    ids: Ids,
+    tx: mpsc::Sender<Telemetry>,
+    raw_tap: Option<mpsc::Sender<Vec<u8>>>,
+) {
+    let mut reader = AsyncMavlinkReader::new(reader);
+    let mut mapper = Mapper::new(ids);
+    loop {
+        let raw = match reader.read_any_raw_message::<MavMessage>().await {
+            Ok(raw) => raw,
+            Err(mavlink::error::MessageReadError::Io(e)) => {
+                tracing::debug!(error = %e, "autopilot framer stops");
+                return;
+            }
+            Err(e) => {
+                tracing::debug!(error = %e, "autopilot frame skipped");
+                continue;
+            }
+        };
+        if let Some(tap) = &raw_tap {
+            // The GCS forward is best effort.
+            let _ = tap.try_send(raw_bytes(&raw).to_vec());
+        }
+        if !mapper.accepts(raw.system_id(), raw.component_id()) {
+            continue;
+        }
+        let message = match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+            Ok(m) => m,
+            Err(e) => {
+                tracing::debug!(message_id = raw.message_id(), error = %e, "autopilot message not parsed");
+                continue;
+            }
+        };
+        if let Some(t) = mapper.map(&message, ids.drone_id, raw.component_id())
+            && tx.send(t).await.is_err()
+        {
+            return;
+        }
+    }
+}
+
+fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
+    match raw {
+        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+    }
+}

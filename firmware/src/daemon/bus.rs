@@ -1,0 +1,235 @@
+//! The peer and ground-station link: Zenoh, with proto messages as CDR-encapsulated payloads.
+//!
+//! Key expressions are `<key_prefix>/<source>/<topic>`: `source` is a drone id (`1`..`N`) or `gcs`,
+//! `topic` the message's default ULog/uORB topic (`peer_status`, `ground_command`, ...). Payloads are
+//! `Message::encode_cdr_encapsulated` bytes (header `00 01 00 00`), as ROS 2 over Zenoh carries them.
+//! A payload that does not decode is counted and logged with its key, never a panic.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use anyhow::{Context, anyhow, bail};
+use slung_proto::AnyMessage;
+use slung_proto::wire::{CDR_LE_HEADER, Message};
+use tokio::sync::mpsc;
+
+use super::config::{BusConfig, BusMode};
+
+/// Messages a subscriber buffers before new ones are dropped (and counted).
+const SUBSCRIBER_QUEUE: usize = 256;
+
+/// One Zenoh session with slung's key layout.
+pub struct Bus {
+    session: zenoh::Session,
+    key_prefix: String,
+    counters: Arc<Counters>,
+}
+
+/// One message from the bus, with who sent it.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// `"1"`..`"N"` for a drone, `"gcs"` for the ground station.
+    pub source: String,
+    pub message: AnyMessage,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    undecodable: AtomicU64,
+    dropped: AtomicU64,
+}
+
+impl Bus {
+    /// Opens a Zenoh session for the `[bus]` table: the optional `zenoh_config` file first (TLS,
+    /// authentication), then our mode, endpoints and scouting on top.
+    pub async fn open(cfg: &BusConfig) -> anyhow::Result<Bus> {
+        let mut config = match &cfg.zenoh_config {
+            Some(path) => {
+                zenoh::Config::from_file(path).map_err(|e| anyhow!("bus.zenoh_config {}: {e}", path.display()))?
+            }
+            None => zenoh::Config::default(),
+        };
+        let mode = match cfg.mode {
+            BusMode::Peer => "peer",
+            BusMode::Client => "client",
+        };
+        insert(&mut config, "mode", &json(mode)?)?;
+        insert(&mut config, "listen/endpoints", &json(&cfg.listen)?)?;
+        insert(&mut config, "connect/endpoints", &json(&cfg.connect)?)?;
+        insert(
+            &mut config,
+            "scouting/multicast/enabled",
+            if cfg.multicast_scouting { "true" } else { "false" },
+        )?;
+        let session = zenoh::open(config)
+            .await
+            .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+        tracing::info!(mode, listen = ?cfg.listen, connect = ?cfg.connect, "bus up");
+        Ok(Bus {
+            session,
+            key_prefix: cfg.key_prefix.clone(),
+            counters: Arc::default(),
+        })
+    }
+
+    /// Publishes `message` under `<prefix>/<source>/<topic>` with the type's default topic.
+    pub async fn publish<M: Message>(&self, source: &str, message: &M) -> anyhow::Result<()> {
+        check_chunk("source", source)?;
+        let key = format!("{}/{source}/{}", self.key_prefix, M::topic());
+        let mut payload = vec![0u8; M::CDR_SIZE + CDR_LE_HEADER.len()];
+        let n = message
+            .encode_cdr_encapsulated(&mut payload)
+            .with_context(|| format!("encoding {} for {key}", M::TYPE_NAME))?;
+        payload.truncate(n);
+        self.session
+            .put(&key, payload)
+            .await
+            .map_err(|e| anyhow!("publishing on {key}: {e}"))
+    }
+
+    /// Delivers every message on `<prefix>/<source_pattern>/<topic>`.
+    ///
+    /// `source_pattern` is `"*"` (every source), a drone id (`"2"`) or `"gcs"`; `topic` a proto
+    /// topic such as `"peer_status"`. The subscription lasts as long as the session; when the
+    /// receiver is dropped, later messages are discarded.
+    pub async fn subscribe(&self, source_pattern: &str, topic: &str) -> anyhow::Result<mpsc::Receiver<Received>> {
+        if source_pattern != "*" {
+            check_chunk("source pattern", source_pattern)?;
+        }
+        check_chunk("topic", topic)?;
+        let Some(type_name) = AnyMessage::type_of_topic(topic) else {
+            bail!("bus topic `{topic}`: no proto message has this topic");
+        };
+        let key = format!("{}/{source_pattern}/{topic}", self.key_prefix);
+        let prefix = format!("{}/", self.key_prefix);
+        let (tx, rx) = mpsc::channel(SUBSCRIBER_QUEUE);
+        let counters = Arc::clone(&self.counters);
+        self.session
+            .declare_subscriber(&key)
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let payload = sample.payload().to_bytes();
+                match decode(&prefix, key, type_name, &payload) {
+                    Ok(received) => {
+                        if tx.try_send(received).is_err() && !tx.is_closed() {
+                            let n = counters.dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                            tracing::warn!(key, dropped = n, "bus subscriber queue full, message dropped");
+                        }
+                    }
+                    Err(e) => {
+                        let n = counters.undecodable.fetch_add(1, Ordering::Relaxed) + 1;
+                        tracing::warn!(key, undecodable = n, error = %e, "undecodable bus payload");
+                    }
+                }
+            })
+            .background()
+            .await
+            .map_err(|e| anyhow!("subscribing to {key}: {e}"))?;
+        Ok(rx)
+    }
+
+    /// Payloads received so far that did not decode.
+    pub fn undecodable_count(&self) -> u64 {
+        self.counters.undecodable.load(Ordering::Relaxed)
+    }
+
+    /// Closes the session (and every subscription).
+    pub async fn close(self) -> anyhow::Result<()> {
+        self.session
+            .close()
+            .await
+            .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
+    }
+}
+
+fn json<T: serde::Serialize + ?Sized>(value: &T) -> anyhow::Result<String> {
+    serde_json::to_string(value).context("serializing a Zenoh config value")
+}
+
+fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> anyhow::Result<()> {
+    config
+        .insert_json5(key, value)
+        .map_err(|e| anyhow!("Zenoh config key {key} = {value}: {e}"))
+}
+
+/// A key chunk we build keys from: non-empty, no `/`, no wildcards.
+fn check_chunk(what: &str, chunk: &str) -> anyhow::Result<()> {
+    if chunk.is_empty() || chunk.contains(['/', '*', '$', '?', '#']) {
+        bail!("bus {what} `{chunk}`: must be a non-empty key chunk without / * $ ? #");
+    }
+    Ok(())
+}
+
+/// Splits `<prefix>/<source>/<topic>` and decodes the CDR-encapsulated payload.
+fn decode(prefix: &str, key: &str, type_name: &str, payload: &[u8]) -> anyhow::Result<Received> {
+    let source = key
+        .strip_prefix(prefix)
+        .and_then(|rest| rest.split_once('/'))
+        .map(|(source, _topic)| source)
+        .ok_or_else(|| anyhow!("key is not <prefix>/<source>/<topic>"))?;
+    let body = payload
+        .strip_prefix(&CDR_LE_HEADER[..2])
+        .and_then(|rest| rest.get(2..))
+        .ok_or_else(|| anyhow!("payload does not start with the CDR little-endian header 00 01"))?;
+    // DDS writers may pad to 4 bytes; the exact length is the message's own CDR size.
+    let message = AnyMessage::decode_cdr(type_name, body)
+        .or_else(|e| {
+            let trimmed = body.len().saturating_sub(3)..=body.len();
+            trimmed
+                .filter_map(|n| AnyMessage::decode_cdr(type_name, &body[..n]).ok())
+                .next()
+                .ok_or(e)
+        })
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(Received {
+        source: source.to_string(),
+        message,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slung_proto::msg::PeerStatus;
+
+    fn encapsulated<M: Message>(m: &M) -> Vec<u8> {
+        let mut buf = vec![0u8; M::CDR_SIZE + 4];
+        let n = m
+            .encode_cdr_encapsulated(&mut buf)
+            .expect("buffer sized for the message");
+        buf.truncate(n);
+        buf
+    }
+
+    #[test]
+    fn decode_names_source_and_message() {
+        let status = PeerStatus {
+            drone_id: 2,
+            sequence: 7,
+            ..PeerStatus::default()
+        };
+        let r = decode("slung/", "slung/2/peer_status", "PeerStatus", &encapsulated(&status)).expect("valid payload");
+        assert_eq!(r.source, "2");
+        assert_eq!(r.message, AnyMessage::PeerStatus(status));
+    }
+
+    #[test]
+    fn decode_refuses_short_wrong_header_and_garbage() {
+        let good = encapsulated(&PeerStatus::default());
+        assert!(decode("slung/", "slung/2/peer_status", "PeerStatus", &good[..good.len() - 5]).is_err());
+        let mut big_endian = good.clone();
+        big_endian[1] = 0x00;
+        assert!(decode("slung/", "slung/2/peer_status", "PeerStatus", &big_endian).is_err());
+        assert!(decode("slung/", "slung/2/peer_status", "PeerStatus", &[]).is_err());
+        assert!(decode("slung/", "other/2/peer_status", "PeerStatus", &good).is_err());
+    }
+
+    #[test]
+    fn key_chunks_with_wildcards_or_slashes_are_refused() {
+        assert!(check_chunk("source", "1").is_ok());
+        assert!(check_chunk("source", "gcs").is_ok());
+        for bad in ["", "a/b", "*", "**", "a$b"] {
+            assert!(check_chunk("source", bad).is_err(), "{bad:?}");
+        }
+    }
+}

@@ -1,0 +1,572 @@
+//! The daemon's TOML configuration: `[core]` (the core's own config) plus the shell's links.
+//!
+//! Every table refuses unknown keys; errors name the file and the dotted key
+//! (`autopilot.connection`). [`DaemonConfig::from_file`] also runs `CoreConfig::validate`.
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::config::CoreConfig;
+
+/// Everything slungd reads from its configuration file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    #[serde(default)]
+    pub core: CoreConfig,
+    pub autopilot: AutopilotConfig,
+    #[serde(default)]
+    pub bus: BusConfig,
+    pub gcs: Option<GcsConfig>,
+    pub camera: Option<CameraConfig>,
+    #[serde(default)]
+    pub estimator: EstimatorTuning,
+    #[serde(default)]
+    pub log: LogConfig,
+    #[serde(default)]
+    pub logging: LoggingConfig,
+    #[serde(default)]
+    pub shutdown: ShutdownConfig,
+}
+
+/// `[autopilot]`: the MAVLink link to the Pixhawk (system id = `core.drone_id`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AutopilotConfig {
+    pub connection: Connection,
+}
+
+/// A MAVLink connection string as rust-mavlink and MAVSDK spell them.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(try_from = "String")]
+pub enum Connection {
+    /// `serial:PATH:BAUD`
+    Serial { path: String, baud: u32 },
+    /// `udpin:IP:PORT`: bind here, answer whoever sent last.
+    UdpIn(SocketAddr),
+    /// `udpout:IP:PORT`: send there from an ephemeral port.
+    UdpOut(SocketAddr),
+    /// `tcpin:IP:PORT`: listen, serve one client at a time.
+    TcpIn(SocketAddr),
+    /// `tcpout:IP:PORT`: connect there.
+    TcpOut(SocketAddr),
+}
+
+impl TryFrom<String> for Connection {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl std::str::FromStr for Connection {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (scheme, rest) = s.split_once(':').ok_or_else(|| {
+            format!("`{s}` is not SCHEME:ADDRESS (serial:PATH:BAUD, udpin:IP:PORT, udpout, tcpin, tcpout)")
+        })?;
+        let addr = || {
+            rest.parse::<SocketAddr>()
+                .map_err(|e| format!("`{s}`: `{rest}` is not IP:PORT ({e})"))
+        };
+        match scheme {
+            "serial" => {
+                let (path, baud) = rest
+                    .rsplit_once(':')
+                    .ok_or_else(|| format!("`{s}` is not serial:PATH:BAUD"))?;
+                let baud = baud
+                    .parse::<u32>()
+                    .ok()
+                    .filter(|b| *b > 0)
+                    .ok_or_else(|| format!("`{s}`: baud rate `{baud}` is not a positive integer"))?;
+                if path.is_empty() {
+                    return Err(format!("`{s}`: empty serial device path"));
+                }
+                Ok(Self::Serial {
+                    path: path.to_string(),
+                    baud,
+                })
+            }
+            "udpin" => addr().map(Self::UdpIn),
+            "udpout" => addr().map(Self::UdpOut),
+            "tcpin" => addr().map(Self::TcpIn),
+            "tcpout" => addr().map(Self::TcpOut),
+            other => Err(format!(
+                "`{s}`: unknown scheme `{other}` (serial, udpin, udpout, tcpin, tcpout)"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for Connection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Serial { path, baud } => write!(f, "serial:{path}:{baud}"),
+            Self::UdpIn(a) => write!(f, "udpin:{a}"),
+            Self::UdpOut(a) => write!(f, "udpout:{a}"),
+            Self::TcpIn(a) => write!(f, "tcpin:{a}"),
+            Self::TcpOut(a) => write!(f, "tcpout:{a}"),
+        }
+    }
+}
+
+/// `[bus]`: the Zenoh session.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BusConfig {
+    pub mode: BusMode,
+    /// Zenoh endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to connect to (peers or a router).
+    pub connect: Vec<String>,
+    pub multicast_scouting: bool,
+    pub key_prefix: String,
+    /// A full Zenoh configuration file (TLS, authentication); the keys above override it.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            mode: BusMode::Peer,
+            listen: vec!["tcp/0.0.0.0:7447".to_string()],
+            connect: Vec::new(),
+            multicast_scouting: true,
+            key_prefix: "slung".to_string(),
+            zenoh_config: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BusMode {
+    Peer,
+    /// Through a Zenoh router.
+    Client,
+}
+
+/// `[gcs]`: forward the autopilot's MAVLink to QGroundControl and back.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GcsConfig {
+    /// `udpout:IP:PORT` (QGC listens on 14550) or `udpin:IP:PORT`.
+    pub forward: Connection,
+}
+
+/// `[camera]`: where marker observations arrive and the camera that made them.
+///
+/// Every drone of the formation is taken to carry the same camera on the same mount.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// `udp:IP:PORT`
+    pub listen: UdpEndpoint,
+    pub fx_px: f64,
+    pub fy_px: f64,
+    pub cx_px: f64,
+    pub cy_px: f64,
+    pub width_px: f64,
+    pub height_px: f64,
+    /// Optical axis tilt from straight down towards the nose.
+    pub tilt_deg: f64,
+    /// The camera's optical centre in the body (FRD) frame.
+    pub position_frd_m: [f64; 3],
+    /// Side length of the square marker on the load.
+    pub marker_size_m: f64,
+}
+
+/// `udp:IP:PORT`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(try_from = "String")]
+pub struct UdpEndpoint(pub SocketAddr);
+
+impl TryFrom<String> for UdpEndpoint {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, String> {
+        let rest = s
+            .strip_prefix("udp:")
+            .ok_or_else(|| format!("`{s}` is not udp:IP:PORT"))?;
+        rest.parse()
+            .map(Self)
+            .map_err(|e| format!("`{s}`: `{rest}` is not IP:PORT ({e})"))
+    }
+}
+
+/// `[estimator]`: optional tuning on top of `EstimatorConfig::new`'s defaults.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorTuning {
+    /// How often load_pose_estimate is computed and published.
+    pub publish_rate_hz: f64,
+    /// Mahalanobis gate (chi-square, 6 dof).
+    pub gate_chi2: f64,
+    /// Without an accepted observation for this long the estimate is invalid.
+    pub max_coast_s: f64,
+    /// Load mass for the cable model.
+    pub load_mass_kg: f64,
+    /// Principal moments of inertia of the load (FRD axes).
+    pub load_inertia_kg_m2: [f64; 3],
+    /// Height of the marker's centre above the load's centre.
+    pub marker_height_m: f64,
+    /// Corner detection noise (1 sigma per axis).
+    pub pixel_sigma_px: f64,
+    /// The drones' own position error (1 sigma per axis).
+    pub drone_pos_sigma_m: f64,
+    /// The drones' own attitude error (1 sigma per axis); peers' roll and pitch are not on the
+    /// bus (PeerStatus carries yaw only), so this covers their tilt too.
+    pub drone_att_sigma_rad: f64,
+    /// Error of the cable model's acceleration, m/s^2/sqrt(Hz).
+    pub cable_accel_m_s2_rt_hz: f64,
+    /// Error of the cable model's angular acceleration, rad/s^2/sqrt(Hz).
+    pub cable_ang_accel_rad_s2_rt_hz: f64,
+}
+
+impl Default for EstimatorTuning {
+    fn default() -> Self {
+        Self {
+            publish_rate_hz: 10.0,
+            gate_chi2: 22.46,
+            max_coast_s: 1.0,
+            load_mass_kg: 0.5,
+            load_inertia_kg_m2: [0.004, 0.004, 0.006],
+            marker_height_m: 0.05,
+            pixel_sigma_px: 1.0,
+            drone_pos_sigma_m: 0.05,
+            drone_att_sigma_rad: 0.03,
+            cable_accel_m_s2_rt_hz: 1.0,
+            cable_ang_accel_rad_s2_rt_hz: 3.0,
+        }
+    }
+}
+
+/// `[log]`: the per-flight ULog files.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogConfig {
+    pub dir: PathBuf,
+    /// fsync period; after a SIGKILL the file is readable up to the last sync.
+    pub sync_interval_s: f64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self {
+            dir: PathBuf::from("/var/lib/slungd/logs"),
+            sync_interval_s: 1.0,
+        }
+    }
+}
+
+/// `[logging]`: tracing output.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoggingConfig {
+    pub target: LogTarget,
+    /// tracing EnvFilter syntax; RUST_LOG overrides it.
+    pub filter: String,
+}
+
+impl Default for LoggingConfig {
+    fn default() -> Self {
+        Self {
+            target: LogTarget::Stderr,
+            filter: "info".to_string(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogTarget {
+    Stderr,
+    Journald,
+}
+
+/// `[shutdown]`: what SIGTERM does while airborne.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShutdownConfig {
+    pub airborne: AirborneShutdown,
+    /// Longest wait for landing before exiting anyway.
+    pub timeout_s: f64,
+}
+
+impl Default for ShutdownConfig {
+    fn default() -> Self {
+        Self {
+            airborne: AirborneShutdown::Land,
+            timeout_s: 60.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AirborneShutdown {
+    Hold,
+    Land,
+}
+
+/// A configuration file that cannot be used: which file, which key, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigFileError {
+    pub file: PathBuf,
+    /// Dotted TOML key (`autopilot.connection`); empty when the file as a whole is the problem.
+    pub key: String,
+    pub problem: String,
+}
+
+impl fmt::Display for ConfigFileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.key.is_empty() {
+            write!(f, "{}: {}", self.file.display(), self.problem)
+        } else {
+            write!(f, "{}: key `{}`: {}", self.file.display(), self.key, self.problem)
+        }
+    }
+}
+
+impl std::error::Error for ConfigFileError {}
+
+impl DaemonConfig {
+    /// Reads and validates a configuration file.
+    pub fn from_file(path: &Path) -> Result<DaemonConfig, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigFileError {
+            file: path.to_path_buf(),
+            key: String::new(),
+            problem: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&text).map_err(|(key, problem)| ConfigFileError {
+            file: path.to_path_buf(),
+            key,
+            problem,
+        })
+    }
+
+    /// Parses and validates TOML text; the error is (dotted key, problem).
+    pub fn from_toml(text: &str) -> Result<DaemonConfig, (String, String)> {
+        let de = toml::Deserializer::parse(text).map_err(|e| (String::new(), e.message().to_string()))?;
+        let config: DaemonConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let inner = e.into_inner();
+            let mut problem = inner.message().to_string();
+            if let Some(span) = inner.span() {
+                let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
+                problem = format!("{problem} (line {line})");
+            }
+            // serde_path_to_error writes "." for the root.
+            (if key == "." { String::new() } else { key }, problem)
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |key: &str, problem: &str| Err((key.to_string(), problem.to_string()));
+        if let Err(e) = self.core.validate() {
+            return fail(&format!("core.{}", e.key), e.problem);
+        }
+        if self.bus.key_prefix.is_empty() || self.bus.key_prefix.contains(['*', '$', '?', '#']) {
+            return fail("bus.key_prefix", "must be a non-empty key expression without wildcards");
+        }
+        if self.bus.mode == BusMode::Client && self.bus.connect.is_empty() {
+            return fail("bus.connect", "client mode needs the router's endpoint");
+        }
+        if let Some(gcs) = &self.gcs
+            && !matches!(gcs.forward, Connection::UdpIn(_) | Connection::UdpOut(_))
+        {
+            return fail("gcs.forward", "must be udpout:IP:PORT or udpin:IP:PORT");
+        }
+        if let Some(c) = &self.camera {
+            for (key, v) in [
+                ("camera.fx_px", c.fx_px),
+                ("camera.fy_px", c.fy_px),
+                ("camera.width_px", c.width_px),
+                ("camera.height_px", c.height_px),
+                ("camera.marker_size_m", c.marker_size_m),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return fail(key, "must be a finite number > 0");
+                }
+            }
+            if !(c.cx_px.is_finite() && c.cy_px.is_finite() && c.position_frd_m.iter().all(|v| v.is_finite())) {
+                return fail("camera", "cx_px, cy_px and position_frd_m must be finite");
+            }
+            if !(c.tilt_deg.is_finite() && (-90.0..=90.0).contains(&c.tilt_deg)) {
+                return fail("camera.tilt_deg", "must be -90..=90");
+            }
+        }
+        let e = &self.estimator;
+        for (key, v) in [
+            ("estimator.publish_rate_hz", e.publish_rate_hz),
+            ("estimator.gate_chi2", e.gate_chi2),
+            ("estimator.max_coast_s", e.max_coast_s),
+            ("estimator.load_mass_kg", e.load_mass_kg),
+            (
+                "estimator.load_inertia_kg_m2",
+                e.load_inertia_kg_m2.iter().copied().fold(f64::INFINITY, f64::min),
+            ),
+            ("estimator.pixel_sigma_px", e.pixel_sigma_px),
+            ("estimator.drone_pos_sigma_m", e.drone_pos_sigma_m),
+            ("estimator.drone_att_sigma_rad", e.drone_att_sigma_rad),
+            ("estimator.cable_accel_m_s2_rt_hz", e.cable_accel_m_s2_rt_hz),
+            ("estimator.cable_ang_accel_rad_s2_rt_hz", e.cable_ang_accel_rad_s2_rt_hz),
+            ("log.sync_interval_s", self.log.sync_interval_s),
+            ("shutdown.timeout_s", self.shutdown.timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return fail(key, "must be a finite number > 0");
+            }
+        }
+        if !e.marker_height_m.is_finite() {
+            return fail("estimator.marker_height_m", "must be finite");
+        }
+        if self.log.dir.as_os_str().is_empty() {
+            return fail("log.dir", "must not be empty");
+        }
+        if let Err(err) = tracing_subscriber::EnvFilter::try_new(&self.logging.filter) {
+            return fail("logging.filter", &format!("not an EnvFilter: {err}"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[core]
+drone_id = 2
+drones = 3
+
+[autopilot]
+connection = "serial:/dev/ttyAMA0:921600"
+
+[bus]
+listen = ["tcp/127.0.0.1:7447"]
+connect = ["tcp/127.0.0.1:7448"]
+multicast_scouting = false
+
+[gcs]
+forward = "udpout:127.0.0.1:14550"
+
+[camera]
+listen = "udp:127.0.0.1:14600"
+fx_px = 600.0
+fy_px = 600.0
+cx_px = 320.0
+cy_px = 240.0
+width_px = 640.0
+height_px = 480.0
+tilt_deg = 30.0
+position_frd_m = [0.1, 0.0, 0.05]
+marker_size_m = 0.2
+
+[log]
+dir = "/tmp/slungd-logs"
+sync_interval_s = 0.5
+
+[logging]
+target = "journald"
+filter = "info,slung_firmware=debug"
+
+[shutdown]
+airborne = "hold"
+timeout_s = 30.0
+"#;
+
+    fn key_of_error(text: &str) -> String {
+        DaemonConfig::from_toml(text).expect_err("the text is invalid").0
+    }
+
+    #[test]
+    fn good_file_parses_every_table() {
+        let c = DaemonConfig::from_toml(GOOD).expect("valid config");
+        assert_eq!(c.core.drone_id, 2);
+        assert_eq!(
+            c.autopilot.connection,
+            Connection::Serial {
+                path: "/dev/ttyAMA0".into(),
+                baud: 921_600
+            }
+        );
+        assert!(!c.bus.multicast_scouting);
+        assert_eq!(
+            c.gcs.map(|g| g.forward),
+            Some(Connection::UdpOut("127.0.0.1:14550".parse().unwrap()))
+        );
+        assert_eq!(c.camera.map(|c| c.listen.0.port()), Some(14600));
+        assert_eq!(c.logging.target, LogTarget::Journald);
+        assert_eq!(c.shutdown.airborne, AirborneShutdown::Hold);
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_path() {
+        let text = GOOD.replace("sync_interval_s = 0.5", "sync_interval_s = 0.5\nsync_every = 2");
+        let (key, problem) = DaemonConfig::from_toml(&text).expect_err("unknown key");
+        assert_eq!(key, "log.sync_every");
+        assert!(problem.contains("sync_every"), "{problem}");
+    }
+
+    #[test]
+    fn bad_connection_string_names_the_key() {
+        for bad in [
+            "serial:/dev/ttyAMA0",
+            "udpin:localhost",
+            "carrier-pigeon:1",
+            "serial:/dev/x:fast",
+        ] {
+            let text = GOOD.replace("serial:/dev/ttyAMA0:921600", bad);
+            assert_eq!(key_of_error(&text), "autopilot.connection", "{bad}");
+        }
+    }
+
+    #[test]
+    fn bad_enum_values_name_the_key() {
+        assert_eq!(
+            key_of_error(&GOOD.replace("\"hold\"", "\"panic\"")),
+            "shutdown.airborne"
+        );
+        assert_eq!(
+            key_of_error(&GOOD.replace("\"journald\"", "\"syslog\"")),
+            "logging.target"
+        );
+    }
+
+    #[test]
+    fn core_validation_is_reported_under_core() {
+        assert_eq!(
+            key_of_error(&GOOD.replace("drone_id = 2", "drone_id = 7")),
+            "core.drone_id"
+        );
+    }
+
+    #[test]
+    fn all_connection_schemes_parse_and_print_back() {
+        for s in [
+            "serial:/dev/ttyUSB0:57600",
+            "udpin:0.0.0.0:14540",
+            "udpout:127.0.0.1:14550",
+            "tcpin:0.0.0.0:5760",
+            "tcpout:127.0.0.1:5760",
+        ] {
+            let c: Connection = s.parse().expect("valid connection string");
+            assert_eq!(c.to_string(), s);
+        }
+    }
+
+    #[test]
+    fn missing_autopilot_table_is_an_error() {
+        let (key, problem) = DaemonConfig::from_toml("[core]\ndrone_id = 1\n").expect_err("no [autopilot]");
+        assert!(key.is_empty(), "{key}");
+        assert!(problem.contains("autopilot"), "{problem}");
+    }
+}

@@ -1,0 +1,519 @@
+//! The daemon's loop: gather inputs, `core.step(now_us, &inputs)`, dispatch the outputs, and
+//! sleep until the core's `next_wake_us` or the next input. Also systemd (READY, WATCHDOG,
+//! STOPPING), the signals and the shutdown policy.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow};
+use slung_proto::AnyMessage;
+use slung_proto::msg::{GroundCommand as GroundCommandMsg, MarkerObservation, OffboardControlMode, VehicleStatus};
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::mpsc::Receiver;
+
+use super::autopilot::{Autopilot, Ids, Telemetry};
+use super::bus::{Bus, Received};
+use super::config::{AirborneShutdown, DaemonConfig, LogTarget, LoggingConfig};
+use super::estimation::Estimation;
+use super::stats::Latency;
+use super::ulog_sink::UlogSink;
+use super::{camera, gcs};
+use crate::core::{Core, GroundCommand, Inputs};
+use crate::log::{Event, Level};
+
+/// Runs the daemon until SIGTERM/SIGINT and the shutdown policy are through; builds its own
+/// tokio runtime (two worker threads: Zenoh needs a multi-threaded one).
+pub fn run(config: DaemonConfig) -> anyhow::Result<()> {
+    init_tracing(&config.logging)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .thread_name("slungd")
+        .build()
+        .context("building the tokio runtime")?;
+    runtime.block_on(Daemon::start(config)?.run())
+}
+
+fn init_tracing(logging: &LoggingConfig) -> anyhow::Result<()> {
+    use tracing_subscriber::EnvFilter;
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(&logging.filter));
+    let registry = tracing_subscriber::registry().with(filter);
+    // A subscriber already installed (slung-hil running us in-process) is kept.
+    let _ = match logging.target {
+        LogTarget::Stderr => registry
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .try_init(),
+        LogTarget::Journald => registry
+            .with(tracing_journald::layer().context("logging.target = journald: no journald socket")?)
+            .try_init(),
+    };
+    Ok(())
+}
+
+/// The daemon's monotonic clock, in microseconds since start (never 0).
+#[derive(Clone, Copy)]
+struct Clock(Instant);
+
+impl Clock {
+    fn now_us(&self) -> u64 {
+        self.0.elapsed().as_micros() as u64 + 1
+    }
+
+    fn instant_at(&self, t_us: u64) -> Instant {
+        self.0 + Duration::from_micros(t_us.saturating_sub(1))
+    }
+}
+
+/// The autopilot's clock as last seen, to age our own camera's captures.
+#[derive(Default)]
+struct AutopilotClock(Option<(u64, Instant)>);
+
+impl AutopilotClock {
+    fn saw(&mut self, t_us: u64) {
+        if t_us != 0 {
+            self.0 = Some((t_us, Instant::now()));
+        }
+    }
+
+    fn now_us(&self) -> Option<u64> {
+        self.0.map(|(t, at)| t + at.elapsed().as_micros() as u64)
+    }
+}
+
+struct Daemon {
+    config: DaemonConfig,
+    clock: Clock,
+    me: String,
+}
+
+/// Input channels.
+struct Links {
+    telemetry: Receiver<Telemetry>,
+    peers: Receiver<Received>,
+    peer_markers: Receiver<Received>,
+    peer_phases: Receiver<Received>,
+    ground: Receiver<Received>,
+    camera: Option<Receiver<MarkerObservation>>,
+}
+
+async fn recv_opt<T>(rx: &mut Option<Receiver<T>>) -> Option<T> {
+    match rx {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+fn ground_command(code: u8) -> Option<GroundCommand> {
+    Some(match code {
+        GroundCommandMsg::COMMAND_START => GroundCommand::Start,
+        GroundCommandMsg::COMMAND_MISSION => GroundCommand::Mission,
+        GroundCommandMsg::COMMAND_STOP_MISSION => GroundCommand::StopMission,
+        GroundCommandMsg::COMMAND_LAND => GroundCommand::Land,
+        GroundCommandMsg::COMMAND_HOLD => GroundCommand::Hold,
+        GroundCommandMsg::COMMAND_RESUME => GroundCommand::Resume,
+        GroundCommandMsg::COMMAND_KILL => GroundCommand::Kill,
+        _ => return None,
+    })
+}
+
+/// What the loop knows of the vehicle, for the shutdown policy.
+#[derive(Default)]
+struct Vehicle {
+    armed: bool,
+    landed: bool,
+}
+
+impl Vehicle {
+    fn airborne(&self) -> bool {
+        self.armed && !self.landed
+    }
+}
+
+impl Daemon {
+    fn start(config: DaemonConfig) -> anyhow::Result<Self> {
+        Ok(Self {
+            me: config.core.drone_id.to_string(),
+            config,
+            clock: Clock(Instant::now()),
+        })
+    }
+
+    async fn run(self) -> anyhow::Result<()> {
+        let cfg = &self.config;
+        let drone_id = cfg.core.drone_id;
+        let mut core = Core::new(cfg.core.clone()).map_err(|e| anyhow!("core configuration: {e}"))?;
+        let mut log = UlogSink::create(&cfg.log.dir, drone_id, self.clock.now_us())?;
+        let bus = Bus::open(&cfg.bus).await?;
+        let ids = Ids {
+            drone_id,
+            our_component: u8::try_from(cfg.core.offboard.source_component)
+                .map_err(|_| anyhow!("core.offboard.source_component must be 0..=255"))?,
+            autopilot_component: cfg.core.offboard.target_component,
+        };
+        let (tap, tap_rx) = match &cfg.gcs {
+            Some(_) => {
+                let (tx, rx) = tokio::sync::mpsc::channel(gcs::TAP_QUEUE);
+                (Some(tx), Some(rx))
+            }
+            None => (None, None),
+        };
+        let (mut autopilot, telemetry) = Autopilot::open(cfg.autopilot.connection.clone(), ids, tap);
+        if let (Some(g), Some(rx)) = (&cfg.gcs, tap_rx) {
+            gcs::spawn(g.forward.clone(), rx, autopilot.raw_sender());
+        }
+        let camera = match &cfg.camera {
+            Some(c) => Some(camera::listen(c.listen.0, drone_id).await?),
+            None => None,
+        };
+        let mut links = Links {
+            telemetry,
+            peers: bus.subscribe("*", "peer_status").await?,
+            peer_markers: bus.subscribe("*", "marker_observation").await?,
+            peer_phases: bus.subscribe("*", "flight_phase").await?,
+            ground: bus.subscribe("gcs", "ground_command").await?,
+            camera,
+        };
+        let mut sigterm = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+        let mut sigint = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+        let watchdog = sd_notify::watchdog_enabled();
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        tracing::info!(drone_id, autopilot = %cfg.autopilot.connection, "slungd ready");
+
+        let mut estimation = Estimation::new(&cfg.core, cfg.camera.as_ref(), &cfg.estimator);
+        let mut estimate_tick = tokio::time::interval(Duration::from_secs_f64(1.0 / cfg.estimator.publish_rate_hz));
+        let mut sync_tick = tokio::time::interval(Duration::from_secs_f64(cfg.log.sync_interval_s));
+        let mut watchdog_tick = tokio::time::interval(watchdog.map_or(Duration::from_secs(3600), |w| w / 2));
+        for t in [&mut estimate_tick, &mut sync_tick, &mut watchdog_tick] {
+            t.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        }
+
+        let mut inputs = Inputs::default();
+        let mut wake_us = 0u64;
+        let mut vehicle = Vehicle::default();
+        let mut ap_clock = AutopilotClock::default();
+        let mut latency = Latency::default();
+        let mut last_mode: Option<OffboardControlMode> = None;
+        let mut stop_deadline: Option<Instant> = None;
+
+        loop {
+            let wake = self.clock.instant_at(wake_us);
+            let mut stop = false;
+            tokio::select! {
+                _ = sigterm.recv() => stop = true,
+                _ = sigint.recv() => stop = true,
+                Some(t) = links.telemetry.recv() => {
+                    self.telemetry(t, &mut inputs, &mut vehicle, &mut ap_clock, &mut latency, &mut estimation, &mut log);
+                }
+                Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation, &mut log),
+                Some(r) = links.ground.recv() => self.ground(r, &mut inputs, &mut log),
+                Some(r) = links.peer_markers.recv() => self.peer_marker(r, &mut estimation, &mut log),
+                Some(r) = links.peer_phases.recv() => self.peer_phase(r, &mut log),
+                Some(o) = recv_opt(&mut links.camera) => {
+                    self.own_marker(o, &ap_clock, &bus, &mut estimation, &mut log).await;
+                }
+                _ = estimate_tick.tick() => {
+                    if let Some(e) = estimation.estimate(self.clock.now_us()) {
+                        inputs.load_estimate = Some(e);
+                        log.log(&AnyMessage::LoadPoseEstimate(e), 0);
+                        self.publish(&bus, &e).await;
+                    }
+                }
+                _ = sync_tick.tick() => {
+                    if let Err(e) = log.sync() {
+                        tracing::error!(error = %e, "flight log sync failed");
+                    }
+                }
+                _ = watchdog_tick.tick(), if watchdog.is_some() => {
+                    let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+                }
+                _ = tokio::time::sleep_until(wake.into()) => {}
+            }
+            // Everything else already waiting goes into the same step.
+            while let Ok(t) = links.telemetry.try_recv() {
+                self.telemetry(
+                    t,
+                    &mut inputs,
+                    &mut vehicle,
+                    &mut ap_clock,
+                    &mut latency,
+                    &mut estimation,
+                    &mut log,
+                );
+            }
+            while let Ok(r) = links.peers.try_recv() {
+                self.peer(r, &mut inputs, &mut estimation, &mut log);
+            }
+            while let Ok(r) = links.ground.try_recv() {
+                self.ground(r, &mut inputs, &mut log);
+            }
+
+            if stop && stop_deadline.is_none() {
+                let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
+                if vehicle.airborne() {
+                    let command = match cfg.shutdown.airborne {
+                        AirborneShutdown::Hold => GroundCommand::Hold,
+                        AirborneShutdown::Land => GroundCommand::Land,
+                    };
+                    tracing::warn!(
+                        ?command,
+                        timeout_s = cfg.shutdown.timeout_s,
+                        "signal while airborne: shutdown policy"
+                    );
+                    let _ = inputs.ground.push(command);
+                    stop_deadline = Some(Instant::now() + Duration::from_secs_f64(cfg.shutdown.timeout_s));
+                } else {
+                    tracing::info!("signal on the ground: stopping");
+                    break;
+                }
+            } else if stop {
+                tracing::warn!("second signal: stopping now");
+                break;
+            }
+            if let Some(deadline) = stop_deadline {
+                if !vehicle.airborne() {
+                    tracing::info!("landed: stopping");
+                    break;
+                }
+                if Instant::now() >= deadline {
+                    tracing::error!("shutdown timeout while airborne: stopping anyway");
+                    break;
+                }
+            }
+
+            let now_us = self.clock.now_us();
+            let out = core.step(now_us, &inputs).clone();
+            inputs = Inputs::default();
+            // At least 100 us (no busy loop), at most 100 ms (signals and shutdown are checked here).
+            wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
+
+            for c in &out.vehicle_commands {
+                autopilot.command(c);
+                log.log(&AnyMessage::VehicleCommand(*c), 0);
+            }
+            if let Some(mode) = out.offboard_control_mode {
+                last_mode = Some(mode);
+                log.log(&AnyMessage::OffboardControlMode(mode), 0);
+            }
+            if let Some(sp) = out.trajectory_setpoint {
+                if let Some(mode) = &last_mode {
+                    autopilot.setpoint(&sp, mode);
+                    latency.setpoint_out(Instant::now());
+                }
+                log.log(&AnyMessage::TrajectorySetpoint(sp), 0);
+                self.publish(&bus, &sp).await;
+            }
+            if out.heartbeat {
+                autopilot.heartbeat();
+            }
+            if let Some(s) = out.peer_status {
+                log.log(&AnyMessage::PeerStatus(s), drone_id);
+                self.publish(&bus, &s).await;
+            }
+            if let Some(p) = out.flight_phase {
+                log.log(&AnyMessage::FlightPhase(p), drone_id);
+                self.publish(&bus, &p).await;
+            }
+            if let Some(f) = out.formation_reference {
+                log.log(&AnyMessage::FormationReference(f), 0);
+                self.publish(&bus, &f).await;
+            }
+            for e in &out.events {
+                event(e, now_us, &mut log);
+            }
+            if out.events_dropped > 0 {
+                tracing::warn!(dropped = out.events_dropped, "core events dropped");
+            }
+        }
+
+        if let Some((p50, p99, n)) = latency.percentiles_us() {
+            tracing::info!(
+                p50_us = p50,
+                p99_us = p99,
+                samples = n,
+                "telemetry-in to setpoint-out latency"
+            );
+        }
+        log.sync()?;
+        tracing::info!(path = %log.path().display(), "flight log closed");
+        bus.close().await?;
+        Ok(())
+    }
+
+    async fn publish<M: slung_proto::Message>(&self, bus: &Bus, message: &M) {
+        if let Err(e) = bus.publish(&self.me, message).await {
+            tracing::warn!(error = %e, "bus publish failed");
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn telemetry(
+        &self,
+        t: Telemetry,
+        inputs: &mut Inputs,
+        vehicle: &mut Vehicle,
+        ap_clock: &mut AutopilotClock,
+        latency: &mut Latency,
+        estimation: &mut Estimation,
+        log: &mut UlogSink,
+    ) {
+        let now_us = self.clock.now_us();
+        match t {
+            Telemetry::Status(s) => {
+                vehicle.armed = s.arming_state == VehicleStatus::ARMING_STATE_ARMED;
+                log.log(&AnyMessage::VehicleStatus(s), 0);
+                inputs.vehicle_status = Some(s);
+            }
+            Telemetry::LocalPosition(p) => {
+                latency.telemetry_in(Instant::now());
+                ap_clock.saw(p.timestamp);
+                estimation.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]);
+                log.log(&AnyMessage::VehicleLocalPosition(p), 0);
+                inputs.local_position = Some(p);
+            }
+            Telemetry::Attitude(a) => {
+                ap_clock.saw(a.timestamp);
+                estimation.own_attitude(a.q);
+                log.log(&AnyMessage::VehicleAttitude(a), 0);
+                inputs.attitude = Some(a);
+            }
+            Telemetry::Odometry(o) => {
+                ap_clock.saw(o.timestamp);
+                estimation.own_attitude(o.q);
+                log.log(&AnyMessage::VehicleOdometry(o), 0);
+                inputs.odometry = Some(o);
+            }
+            Telemetry::LandDetected(l) => {
+                vehicle.landed = l.landed;
+                log.log(&AnyMessage::VehicleLandDetected(l), 0);
+                inputs.land_detected = Some(l);
+            }
+            Telemetry::Battery(b) => {
+                log.log(&AnyMessage::BatteryStatus(b), 0);
+                inputs.battery = Some(b);
+            }
+            Telemetry::Ack(a) => {
+                log.log(&AnyMessage::VehicleCommandAck(a), 0);
+                if inputs.command_acks.push(a).is_err() {
+                    tracing::warn!(command = a.command, "more acks than one step takes: ack dropped");
+                }
+            }
+        }
+    }
+
+    fn peer(&self, r: Received, inputs: &mut Inputs, estimation: &mut Estimation, log: &mut UlogSink) {
+        if r.source == self.me {
+            return;
+        }
+        let AnyMessage::PeerStatus(s) = r.message else { return };
+        estimation.peer(self.clock.now_us(), &s);
+        log.log(&AnyMessage::PeerStatus(s), s.drone_id);
+        if inputs.peers.push(s).is_err() {
+            tracing::debug!(drone = s.drone_id, "more peer statuses than one step takes: dropped");
+        }
+    }
+
+    fn ground(&self, r: Received, inputs: &mut Inputs, log: &mut UlogSink) {
+        let AnyMessage::GroundCommand(g) = r.message else {
+            return;
+        };
+        log.log(&AnyMessage::GroundCommand(g), 0);
+        if g.target_drone != 0 && g.target_drone != self.config.core.drone_id {
+            return;
+        }
+        let Some(command) = ground_command(g.command) else {
+            tracing::warn!(command = g.command, "unknown ground command ignored");
+            return;
+        };
+        tracing::info!(?command, "ground command");
+        if inputs.ground.push(command).is_err() {
+            tracing::warn!(?command, "more ground commands than one step takes: dropped");
+        }
+    }
+
+    fn peer_marker(&self, r: Received, estimation: &mut Estimation, log: &mut UlogSink) {
+        if r.source == self.me {
+            return;
+        }
+        let AnyMessage::MarkerObservation(o) = r.message else {
+            return;
+        };
+        let age_us = o.timestamp.saturating_sub(o.timestamp_sample);
+        estimation.marker(self.clock.now_us(), &o, age_us);
+        log.log(&AnyMessage::MarkerObservation(o), o.drone_id);
+    }
+
+    fn peer_phase(&self, r: Received, log: &mut UlogSink) {
+        if r.source == self.me {
+            return;
+        }
+        let AnyMessage::FlightPhase(p) = r.message else { return };
+        log.log(&AnyMessage::FlightPhase(p), p.drone_id);
+    }
+
+    async fn own_marker(
+        &self,
+        mut o: MarkerObservation,
+        ap_clock: &AutopilotClock,
+        bus: &Bus,
+        estimation: &mut Estimation,
+        log: &mut UlogSink,
+    ) {
+        let autopilot_now = ap_clock.now_us().unwrap_or(o.timestamp_sample);
+        let age_us = autopilot_now.saturating_sub(o.timestamp_sample);
+        estimation.marker(self.clock.now_us(), &o, age_us);
+        // Peers age it by timestamp - timestamp_sample, both on our autopilot's clock.
+        o.timestamp = autopilot_now.max(o.timestamp_sample);
+        log.log(&AnyMessage::MarkerObservation(o), o.drone_id);
+        self.publish(bus, &o).await;
+    }
+}
+
+fn event(e: &Event, now_us: u64, log: &mut UlogSink) {
+    let text = format!("{e:?}");
+    match (e.level(), e) {
+        (_, Event::PhaseChanged { from, to, reason }) => {
+            tracing::info!(from = from.name(), to = to.name(), reason, "phase change");
+        }
+        (Level::Info, _) => tracing::info!(event = %text, "core"),
+        (Level::Warn, _) => tracing::warn!(event = %text, "core"),
+        (Level::Error, _) => tracing::error!(event = %text, "core"),
+    }
+    let level = match e.level() {
+        Level::Info => 6,
+        Level::Warn => 4,
+        Level::Error => 3,
+    };
+    log.text(level, now_us, &text);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ground_command_codes_follow_the_core_order() {
+        assert_eq!(
+            ground_command(GroundCommandMsg::COMMAND_START),
+            Some(GroundCommand::Start)
+        );
+        assert_eq!(
+            ground_command(GroundCommandMsg::COMMAND_KILL),
+            Some(GroundCommand::Kill)
+        );
+        assert_eq!(
+            ground_command(GroundCommandMsg::COMMAND_RESUME),
+            Some(GroundCommand::Resume)
+        );
+        assert_eq!(ground_command(0), None);
+        assert_eq!(ground_command(8), None);
+    }
+
+    #[test]
+    fn airborne_means_armed_and_not_landed() {
+        let v = |armed, landed| Vehicle { armed, landed }.airborne();
+        assert!(v(true, false));
+        assert!(!v(true, true));
+        assert!(!v(false, false));
+    }
+}

@@ -1,0 +1,398 @@
+//! `slung-hil demo` (DESIGN.md §6): the whole mission, emulated Pixhawks on pseudo-terminals and
+//! one slungd process per drone, with this process as the ground station.
+//!
+//! 1. [`setup`]: the world and one daemon config per drone, made to agree.
+//! 2. The fleet of emulated autopilots flies in real time on its own thread
+//!    ([`slung_host_sim::serve::RealtimeSim`]), sending each drone's marker observations to its
+//!    daemon's camera socket and truth snapshots back here every 20 ms.
+//! 3. [`daemons`]: this executable re-run as `slung-hil daemon --config OUT/daemon<i>.toml`.
+//! 4. The ground station ([`gcs`]) on the Zenoh bus: Start, Mission, Land (and Resume after a Hold).
+//! 5. [`record`] scores the flight; [`report`] writes `summary.json` and `report.md`, [`plots`]
+//!    the PNGs; [`progress`] shows it live.
+//!
+//! Faults for the failure tests come from `--fault` ([`fault`]).
+
+pub mod daemons;
+pub mod fault;
+pub mod gcs;
+pub mod phases;
+pub mod plots;
+pub mod progress;
+pub mod record;
+pub mod report;
+pub mod setup;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use slung_firmware::daemon::{Bus, BusConfig, Received};
+use slung_host_sim::px4::{CameraFeed, Fleet, Link, PtyLink, RcSwitch};
+use slung_host_sim::serve::{RealtimeSim, SimRequest};
+use slung_host_sim::world::World;
+use slung_proto::AnyMessage;
+use slung_proto::msg::GroundCommand;
+use tokio::sync::mpsc;
+
+use daemons::Daemon;
+use fault::{Fault, FaultKind};
+use gcs::{DroneView, Operator};
+use phases::PhaseName;
+use record::Recorder;
+use setup::{Endpoints, Plan};
+
+/// What `slung-hil demo` was asked for.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub drones: u8,
+    pub out: PathBuf,
+    pub plan: Plan,
+    pub faults: Vec<Fault>,
+    /// Give up after this long.
+    pub timeout_s: f64,
+    /// Show the live progress view (indicatif hides it anyway when stderr is not a terminal).
+    pub progress: bool,
+}
+
+impl DemoOptions {
+    pub fn new(drones: u8, out: PathBuf) -> Self {
+        Self {
+            drones,
+            out,
+            plan: Plan::thesis(drones),
+            faults: Vec::new(),
+            timeout_s: 240.0,
+            progress: true,
+        }
+    }
+}
+
+/// How a fault went.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct FaultRecord {
+    #[serde(flatten)]
+    pub fault: Fault,
+    /// When it struck and (for cuts and overrides) ended, seconds since the start.
+    pub struck_at_s: Option<f64>,
+    pub ended_at_s: Option<f64>,
+}
+
+/// The outcome the summary is written from.
+pub struct Flight {
+    pub plan: Plan,
+    pub drones: u8,
+    pub recorder: Recorder,
+    pub faults: Vec<FaultRecord>,
+    pub duration_s: f64,
+    pub timed_out: bool,
+    pub usage: Vec<daemons::Usage>,
+    pub daemon_exits: Vec<Option<i32>>,
+    pub logs: Vec<PathBuf>,
+}
+
+/// Interval of the main loop.
+const TICK: Duration = Duration::from_millis(20);
+/// A drone not heard from for this long is taken as lost by the operator.
+const ALIVE_WITHIN_S: f64 = 1.0;
+/// After the last drone has landed and disarmed, keep recording this long.
+const SETTLE_S: f64 = 1.0;
+
+/// Runs the demo; returns whether the mission completed.
+pub fn run(opts: &DemoOptions) -> anyhow::Result<bool> {
+    let out = &opts.out;
+    let log_dir = out.join("logs");
+    std::fs::create_dir_all(&log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+    let log_dir = log_dir
+        .canonicalize()
+        .with_context(|| format!("resolving {}", log_dir.display()))?;
+    let flight = fly(opts, &log_dir)?;
+    let summary = report::summary(&flight, out);
+    let json = serde_json::to_string_pretty(&summary).context("serializing the summary")?;
+    std::fs::write(out.join("summary.json"), json + "\n").with_context(|| format!("writing {}", out.display()))?;
+    let plots = plots::draw_all(&flight, out);
+    let plot_names: Vec<String> = match &plots {
+        Ok(names) => names.clone(),
+        Err(e) => {
+            eprintln!("slung-hil demo: plots: {e:#}");
+            Vec::new()
+        }
+    };
+    std::fs::write(out.join("report.md"), report::markdown(&flight, &summary, &plot_names))
+        .with_context(|| format!("writing {}/report.md", out.display()))?;
+    let completed = summary.completed;
+    println!(
+        "slung-hil demo: {} in {:.1} s; formation RMS {} m; outputs in {}: summary.json, report.md, {} plots, logs/",
+        if completed {
+            "mission completed"
+        } else {
+            "mission NOT completed"
+        },
+        flight.duration_s,
+        summary.formation_rms_m.map_or("n/a".to_string(), |v| format!("{v:.3}")),
+        out.display(),
+        plot_names.len(),
+    );
+    Ok(completed)
+}
+
+/// The flight itself: world, daemons, ground station, until landed, failed or timed out.
+fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
+    let n = opts.drones;
+    let plan = &opts.plan;
+    let world_cfg = plan.world()?;
+    let world = World::new(world_cfg.clone()).context("building the demo world")?;
+    let endpoints = Endpoints::allocate(n)?;
+
+    let mut links: Vec<Box<dyn Link>> = Vec::new();
+    let mut configs = Vec::new();
+    for i in 1..=n {
+        let link = PtyLink::open().with_context(|| format!("pseudo-terminal for vehicle {i}"))?;
+        let text = setup::daemon_toml(plan, &world_cfg, i, link.slave_path(), &endpoints, log_dir);
+        let path = opts.out.join(format!("daemon{i}.toml"));
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        configs.push(path);
+        links.push(Box::new(link));
+    }
+    let fleet = Fleet::new(world, links)?;
+    let camera = CameraFeed::to(endpoints.camera_destinations()).context("opening the camera feed socket")?;
+    let sim = RealtimeSim::spawn(fleet, Some(camera), TICK)?;
+
+    let exe = std::env::current_exe().context("finding this executable to re-run as the daemons")?;
+    let mut daemons = Vec::new();
+    for (k, config) in configs.iter().enumerate() {
+        let drone = (k + 1) as u8;
+        let log = log_dir.join(format!("daemon{drone}.log"));
+        daemons.push(Daemon::spawn(&exe, drone, config, &log)?);
+    }
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let result = runtime.block_on(ground_station(opts, &endpoints, &sim, &mut daemons));
+    for d in daemons.iter_mut() {
+        d.stop(Duration::from_secs(5));
+    }
+    drop(sim);
+    let (recorder, faults, duration_s, timed_out) = result?;
+    let usage = daemons.iter().map(Daemon::usage).collect();
+    let daemon_exits = daemons.iter().map(|d| d.exit.and_then(|s| s.code())).collect();
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(log_dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "ulg"))
+                .collect()
+        })
+        .unwrap_or_default();
+    logs.sort();
+    Ok(Flight {
+        plan: plan.clone(),
+        drones: n,
+        recorder,
+        faults,
+        duration_s,
+        timed_out,
+        usage,
+        daemon_exits,
+        logs,
+    })
+}
+
+struct Subscriptions {
+    status: mpsc::Receiver<Received>,
+    phase: mpsc::Receiver<Received>,
+    setpoint: mpsc::Receiver<Received>,
+    estimate: mpsc::Receiver<Received>,
+}
+
+async fn subscribe(bus: &Bus) -> anyhow::Result<Subscriptions> {
+    Ok(Subscriptions {
+        status: bus.subscribe("*", "peer_status").await?,
+        phase: bus.subscribe("*", "flight_phase").await?,
+        setpoint: bus.subscribe("*", "trajectory_setpoint").await?,
+        estimate: bus.subscribe("*", "load_pose_estimate").await?,
+    })
+}
+
+fn source_drone(r: &Received) -> Option<u8> {
+    r.source.parse().ok()
+}
+
+fn drain(subs: &mut Subscriptions, rec: &mut Recorder, t_s: f64) {
+    while let Ok(r) = subs.status.try_recv() {
+        if let (Some(d), AnyMessage::PeerStatus(s)) = (source_drone(&r), &r.message) {
+            rec.status(t_s, d, s.phase);
+        }
+    }
+    while let Ok(r) = subs.phase.try_recv() {
+        if let (Some(d), AnyMessage::FlightPhase(p)) = (source_drone(&r), &r.message) {
+            rec.phase_report(t_s, d, p.phase);
+        }
+    }
+    while let Ok(r) = subs.setpoint.try_recv() {
+        if let (Some(d), AnyMessage::TrajectorySetpoint(sp)) = (source_drone(&r), &r.message) {
+            rec.setpoint(t_s, d, sp.position);
+        }
+    }
+    while let Ok(r) = subs.estimate.try_recv() {
+        if let AnyMessage::LoadPoseEstimate(e) = &r.message {
+            rec.estimate(t_s, e);
+        }
+    }
+}
+
+type GroundResult = (Recorder, Vec<FaultRecord>, f64, bool);
+
+async fn ground_station(
+    opts: &DemoOptions,
+    endpoints: &Endpoints,
+    sim: &RealtimeSim,
+    daemons: &mut [Daemon],
+) -> anyhow::Result<GroundResult> {
+    let n = opts.drones;
+    let bus_cfg: BusConfig = toml::from_str(&endpoints.gcs_bus_toml()).context("the ground station's [bus] table")?;
+    let bus = Bus::open(&bus_cfg)
+        .await
+        .context("opening the ground station's Zenoh session")?;
+    let mut subs = subscribe(&bus).await?;
+    let mut rec = Recorder::new(n);
+    let mut operator = Operator::new();
+    let mut faults: Vec<FaultRecord> = opts
+        .faults
+        .iter()
+        .map(|f| FaultRecord {
+            fault: *f,
+            struck_at_s: None,
+            ended_at_s: None,
+        })
+        .collect();
+    let mut view = progress::Progress::new(n, opts.progress);
+    let start = Instant::now();
+    let mut interval = tokio::time::interval(TICK);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut next_sample_s = 0.0;
+    let mut next_view_s = 0.0;
+    let mut done_since: Option<f64> = None;
+    let mut timed_out = false;
+    loop {
+        interval.tick().await;
+        let t_s = start.elapsed().as_secs_f64();
+        while let Ok(truth) = sim.truth().try_recv() {
+            rec.truth(t_s, truth);
+        }
+        drain(&mut subs, &mut rec, t_s);
+        inject_faults(&mut faults, &rec, t_s, sim, daemons);
+
+        let views: Vec<DroneView> = (1..=n)
+            .map(|d| DroneView {
+                phase: rec.phase(d),
+                alive: rec.alive(t_s, d, ALIVE_WITHIN_S),
+            })
+            .collect();
+        if let Some(command) = operator.poll(t_s, &views) {
+            let msg = GroundCommand {
+                timestamp: (t_s * 1e6) as u64,
+                target_drone: 0,
+                command,
+            };
+            bus.publish("gcs", &msg).await.context("publishing a ground command")?;
+            view.command(t_s, command);
+        }
+        if t_s >= next_sample_s {
+            next_sample_s = t_s + 1.0;
+            for d in daemons.iter_mut() {
+                d.sample();
+            }
+        }
+        if t_s >= next_view_s {
+            next_view_s = t_s + 0.1;
+            view.update(t_s, &rec);
+        }
+        if finished(&rec, &operator, daemons) {
+            let since = *done_since.get_or_insert(t_s);
+            if t_s - since >= SETTLE_S {
+                break;
+            }
+        } else {
+            done_since = None;
+        }
+        if t_s > opts.timeout_s {
+            timed_out = true;
+            break;
+        }
+    }
+    view.finish();
+    let duration_s = start.elapsed().as_secs_f64();
+    bus.close().await?;
+    Ok((rec, faults, duration_s, timed_out))
+}
+
+/// The flight is over when every drone whose daemon runs has landed (after a landing began),
+/// is disarmed and on the ground, and its daemon is back in Setup. A drone whose daemon died is
+/// left to its autopilot's failsafe and not waited for.
+fn finished(rec: &Recorder, operator: &Operator, daemons: &mut [Daemon]) -> bool {
+    if !operator.landing() {
+        return false;
+    }
+    let Some((_, truth)) = rec.truth.last() else {
+        return false;
+    };
+    let mut any_running = false;
+    for d in daemons.iter_mut() {
+        if !d.running() {
+            continue;
+        }
+        any_running = true;
+        let down = truth
+            .drones
+            .iter()
+            .find(|t| t.vehicle == d.drone)
+            .is_some_and(|t| !t.armed && t.landed);
+        let phase = rec.phase(d.drone);
+        if !down || !matches!(phase, Some(PhaseName::Setup) | Some(PhaseName::Kill)) {
+            return false;
+        }
+    }
+    any_running
+}
+
+fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &RealtimeSim, daemons: &mut [Daemon]) {
+    for f in faults.iter_mut() {
+        let Some(t_phase) = rec.first_reached(f.fault.after_phase) else {
+            continue;
+        };
+        let drone = f.fault.drone;
+        if f.struck_at_s.is_none() && t_s >= t_phase + f.fault.delay_s {
+            f.struck_at_s = Some(t_s);
+            match f.fault.kind {
+                FaultKind::KillDaemon => {
+                    if let Some(d) = daemons.iter_mut().find(|d| d.drone == drone) {
+                        d.kill();
+                        d.killed_at_s = Some(t_s);
+                    }
+                    f.ended_at_s = Some(t_s);
+                }
+                FaultKind::CutLink => sim.request(SimRequest::Cut {
+                    vehicle: drone,
+                    seconds: f.fault.duration_s,
+                }),
+                FaultKind::Rc => sim.request(SimRequest::Rc {
+                    vehicle: drone,
+                    to: RcSwitch::Position,
+                }),
+            }
+        }
+        if let (Some(struck), None) = (f.struck_at_s, f.ended_at_s)
+            && t_s >= struck + f.fault.duration_s
+        {
+            f.ended_at_s = Some(t_s);
+            if f.fault.kind == FaultKind::Rc {
+                sim.request(SimRequest::Rc {
+                    vehicle: drone,
+                    to: RcSwitch::Offboard,
+                });
+            }
+        }
+    }
+}

@@ -1,0 +1,364 @@
+//! The demo's PNG plots (plotters, bitmap backend): tracks from above, heights over time, the
+//! phase timeline, and the load estimate against the truth.
+//!
+//! Text needs a TrueType font; the first of the usual system fonts found is used. Without one the
+//! plots are skipped (and the report says so) rather than drawn unlabelled.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{Context, anyhow, bail};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::Flight;
+use super::phases::PhaseName;
+
+const SIZE: (u32, u32) = (1000, 700);
+const FONT: &str = "sans-serif";
+
+fn font_candidates() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+        "/usr/share/fonts/truetype/freefont/FreeSans.ttf",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .collect();
+    // Any other TrueType font under the usual root.
+    if let Ok(rd) = std::fs::read_dir("/usr/share/fonts/truetype") {
+        for dir in rd.flatten() {
+            if let Ok(files) = std::fs::read_dir(dir.path()) {
+                v.extend(
+                    files
+                        .flatten()
+                        .map(|f| f.path())
+                        .filter(|p| p.extension().is_some_and(|e| e == "ttf")),
+                );
+            }
+        }
+    }
+    v
+}
+
+/// Registers a font once; false when none could be loaded.
+fn font_ready() -> bool {
+    static READY: OnceLock<bool> = OnceLock::new();
+    *READY.get_or_init(|| {
+        for path in font_candidates() {
+            if let Ok(bytes) = std::fs::read(&path) {
+                // Leaked once per process: plotters keeps fonts for the program's lifetime.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+fn palette(k: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    C[k % C.len()]
+}
+
+fn phase_color(p: PhaseName) -> RGBColor {
+    match p {
+        PhaseName::Setup => RGBColor(200, 200, 200),
+        PhaseName::Arming => RGBColor(255, 221, 87),
+        PhaseName::TakeoffPreTension => RGBColor(255, 170, 60),
+        PhaseName::Tensioning => RGBColor(240, 120, 40),
+        PhaseName::Hover => RGBColor(90, 170, 230),
+        PhaseName::Mission => RGBColor(40, 160, 80),
+        PhaseName::Lowering => RGBColor(150, 110, 200),
+        PhaseName::Landing => RGBColor(120, 120, 120),
+        PhaseName::Hold => RGBColor(220, 40, 40),
+        PhaseName::Kill => RGBColor(0, 0, 0),
+    }
+}
+
+fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if lo > hi { (-1.0, 1.0) } else { (lo - pad, hi + pad) }
+}
+
+fn err<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
+    move |e| anyhow!("{what}: {e}")
+}
+
+/// Draws every plot into `out`; returns the file names written.
+pub fn draw_all(f: &Flight, out: &Path) -> anyhow::Result<Vec<String>> {
+    if !font_ready() {
+        bail!("no TrueType font found under /usr/share/fonts; plots skipped");
+    }
+    if f.recorder.truth.is_empty() {
+        bail!("no truth recorded; nothing to plot");
+    }
+    let mut names = Vec::new();
+    for (name, draw) in [
+        ("tracks_top.png", tracks_top as fn(&Flight, &Path) -> anyhow::Result<()>),
+        ("heights.png", heights),
+        ("phases.png", phases),
+        ("estimate.png", estimate),
+    ] {
+        draw(f, &out.join(name)).with_context(|| format!("drawing {name}"))?;
+        names.push(name.to_string());
+    }
+    Ok(names)
+}
+
+/// Top view: east to the right, north up.
+fn tracks_top(f: &Flight, path: &Path) -> anyhow::Result<()> {
+    let rec = &f.recorder;
+    let xs = rec.truth.iter().flat_map(|(_, t)| {
+        std::iter::once(t.load.position_ned_m).chain(t.drones.iter().map(|d| d.body.position_ned_m))
+    });
+    let pts: Vec<[f64; 3]> = xs.collect();
+    let (e0, e1) = range(pts.iter().map(|p| p[1]), 0.3);
+    let (n0, n1) = range(pts.iter().map(|p| p[0]), 0.3);
+    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(err("fill"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Tracks from above (truth)", (FONT, 24))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(e0..e1, n0..n1)
+        .map_err(err("chart"))?;
+    chart
+        .configure_mesh()
+        .x_desc("east, m")
+        .y_desc("north, m")
+        .draw()
+        .map_err(err("mesh"))?;
+    let load: Vec<(f64, f64)> = rec
+        .truth
+        .iter()
+        .map(|(_, t)| (t.load.position_ned_m[1], t.load.position_ned_m[0]))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(load, BLACK.stroke_width(3)))
+        .map_err(err("load"))?
+        .label("load")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+    for k in 0..usize::from(f.drones) {
+        let c = palette(k);
+        let track: Vec<(f64, f64)> = rec
+            .truth
+            .iter()
+            .filter_map(|(_, t)| t.drones.get(k))
+            .map(|d| (d.body.position_ned_m[1], d.body.position_ned_m[0]))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(track, c.stroke_width(1)))
+            .map_err(err("drone"))?
+            .label(format!("drone {}", k + 1))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err("legend"))?;
+    root.present().map_err(err("write"))?;
+    Ok(())
+}
+
+fn heights(f: &Flight, path: &Path) -> anyhow::Result<()> {
+    let rec = &f.recorder;
+    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
+    let (h0, h1) = range(
+        rec.truth.iter().flat_map(|(_, t)| {
+            std::iter::once(-t.load.position_ned_m[2]).chain(t.drones.iter().map(|d| -d.body.position_ned_m[2]))
+        }),
+        0.2,
+    );
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(err("fill"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Height above ground (truth) and setpoints", (FONT, 24))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_end, h0.min(0.0)..h1)
+        .map_err(err("chart"))?;
+    chart
+        .configure_mesh()
+        .x_desc("time, s")
+        .y_desc("height, m")
+        .draw()
+        .map_err(err("mesh"))?;
+    let load: Vec<(f64, f64)> = rec.truth.iter().map(|(t, s)| (*t, -s.load.position_ned_m[2])).collect();
+    chart
+        .draw_series(LineSeries::new(load, BLACK.stroke_width(3)))
+        .map_err(err("load"))?
+        .label("load")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+    for k in 0..usize::from(f.drones) {
+        let c = palette(k);
+        let h: Vec<(f64, f64)> = rec
+            .truth
+            .iter()
+            .filter_map(|(t, s)| s.drones.get(k).map(|d| (*t, -d.body.position_ned_m[2])))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(h, c.stroke_width(2)))
+            .map_err(err("drone"))?
+            .label(format!("drone {}", k + 1))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+        let sp: Vec<(f64, f64)> = rec.setpoints[k].iter().map(|s| (s.t_s, -s.position_ned_m[2])).collect();
+        chart
+            .draw_series(sp.into_iter().map(|p| Circle::new(p, 1, c.mix(0.5).filled())))
+            .map_err(err("setpoints"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err("legend"))?;
+    root.present().map_err(err("write"))?;
+    Ok(())
+}
+
+fn phases(f: &Flight, path: &Path) -> anyhow::Result<()> {
+    let rec = &f.recorder;
+    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
+    let n = f64::from(f.drones);
+    let root = BitMapBackend::new(path, (1000, 200 + 60 * u32::from(f.drones))).into_drawing_area();
+    root.fill(&WHITE).map_err(err("fill"))?;
+    let (chart_area, legend_area) = root.split_horizontally(820);
+    let mut chart = ChartBuilder::on(&chart_area)
+        .caption("Flight phases", (FONT, 24))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..t_end, 0.0..n)
+        .map_err(err("chart"))?;
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .y_labels(usize::from(f.drones) + 1)
+        .y_label_formatter(&|y| {
+            let d = y.floor() as i64 + 1;
+            if *y - y.floor() < 0.01 || d < 1 {
+                String::new()
+            } else {
+                format!("drone {d}")
+            }
+        })
+        .x_desc("time, s")
+        .draw()
+        .map_err(err("mesh"))?;
+    for (k, entries) in rec.phases.iter().enumerate() {
+        let y0 = k as f64 + 0.1;
+        let y1 = k as f64 + 0.9;
+        for (j, e) in entries.iter().enumerate() {
+            let t1 = entries.get(j + 1).map_or(t_end, |next| next.t_s);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(e.t_s, y0), (t1, y1)],
+                    phase_color(e.phase).filled(),
+                )))
+                .map_err(err("segment"))?;
+        }
+    }
+    for (j, p) in PhaseName::ALL.iter().enumerate() {
+        let y = 20 + 22 * j as i32;
+        legend_area
+            .draw(&Rectangle::new([(5, y), (25, y + 15)], phase_color(*p).filled()))
+            .map_err(err("legend"))?;
+        legend_area
+            .draw(&Text::new(p.name(), (30, y), (FONT, 14)))
+            .map_err(err("legend"))?;
+    }
+    root.present().map_err(err("write"))?;
+    Ok(())
+}
+
+fn estimate(f: &Flight, path: &Path) -> anyhow::Result<()> {
+    let rec = &f.recorder;
+    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
+    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(err("fill"))?;
+    let panels = root.split_evenly((4, 1));
+    let axes = ["north", "east", "down"];
+    for (axis, area) in panels.iter().take(3).enumerate() {
+        let (lo, hi) = range(
+            rec.truth
+                .iter()
+                .map(|(_, t)| t.load.position_ned_m[axis])
+                .chain(rec.estimates.iter().map(|e| e.estimate_ned_m[axis])),
+            0.1,
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                format!("Load {} position: truth (line), estimates (dots)", axes[axis]),
+                (FONT, 16),
+            )
+            .margin(8)
+            .x_label_area_size(25)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .map_err(err("chart"))?;
+        chart.configure_mesh().y_desc("m").draw().map_err(err("mesh"))?;
+        let truth: Vec<(f64, f64)> = rec
+            .truth
+            .iter()
+            .map(|(t, s)| (*t, s.load.position_ned_m[axis]))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
+            .map_err(err("truth"))?;
+        chart
+            .draw_series(rec.estimates.iter().map(|e| {
+                Circle::new(
+                    (e.t_s, e.estimate_ned_m[axis]),
+                    2,
+                    palette(usize::from(e.drone.max(1) - 1)).filled(),
+                )
+            }))
+            .map_err(err("estimates"))?;
+    }
+    let (_, hi) = range(rec.estimates.iter().map(|e| e.position_error_m), 0.0);
+    let mut chart = ChartBuilder::on(&panels[3])
+        .caption("Estimate position error per drone (colour)", (FONT, 16))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_end, 0.0..hi.max(0.05) * 1.1)
+        .map_err(err("chart"))?;
+    chart
+        .configure_mesh()
+        .x_desc("time, s")
+        .y_desc("m")
+        .draw()
+        .map_err(err("mesh"))?;
+    chart
+        .draw_series(rec.estimates.iter().map(|e| {
+            Circle::new(
+                (e.t_s, e.position_error_m),
+                2,
+                palette(usize::from(e.drone.max(1) - 1)).filled(),
+            )
+        }))
+        .map_err(err("errors"))?;
+    root.present().map_err(err("write"))?;
+    Ok(())
+}

@@ -1,0 +1,307 @@
+//! `summary.json` (DESIGN.md §6 keys first, then extras) and `report.md`.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::phases::PhaseName;
+use super::record::{PhaseEntry, rms};
+use super::{FaultRecord, Flight};
+
+/// The load counts as set down within this of its starting height.
+const SET_DOWN_TOLERANCE_M: f64 = 0.05;
+/// The mission needs the load lifted at least this much (issue 7).
+pub const MIN_LIFT_M: f64 = 1.0;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DaemonSummary {
+    pub drone: u8,
+    pub cpu_percent: f64,
+    pub max_rss_mb: f64,
+    pub sampled_s: f64,
+    /// Exit code; null if killed by a signal.
+    pub exit_code: Option<i32>,
+    pub killed_by_demo: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DroneSummary {
+    pub drone: u8,
+    pub phases: Vec<PhaseEntry>,
+    /// Every mission phase reached, in order.
+    pub all_phases_in_order: bool,
+    pub landed: bool,
+    pub disarmed: bool,
+    pub formation_rms_m: Option<f64>,
+    pub load_estimate_rms_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub completed: bool,
+    pub phases: Vec<PhaseName>,
+    pub duration_s: f64,
+    pub formation_rms_m: Option<f64>,
+    pub load_estimate_rms_m: Option<f64>,
+    pub load_estimate_rms_deg: Option<f64>,
+    // Extras.
+    /// Why the mission did not complete, empty if it did.
+    pub failures: Vec<String>,
+    pub drones: u8,
+    pub phase_first_reached_s: BTreeMap<PhaseName, f64>,
+    pub formation_rms_by_phase_m: BTreeMap<PhaseName, f64>,
+    pub max_load_lift_m: f64,
+    pub max_load_height_m: f64,
+    pub circle_laps: f64,
+    pub load_set_down: bool,
+    /// Load estimates scored (lifted phases) and received in all.
+    pub load_estimate_samples: usize,
+    pub load_estimates_received: usize,
+    pub timed_out: bool,
+    pub faults: Vec<FaultRecord>,
+    pub drone_summaries: Vec<DroneSummary>,
+    pub daemons: Vec<DaemonSummary>,
+    pub ulogs: Vec<String>,
+    pub trajectory: TrajectorySummary,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrajectorySummary {
+    pub kind: &'static str,
+    pub radius_m: f64,
+    pub speed_m_s: f64,
+    pub laps: f64,
+    pub takeoff_height_m: f64,
+    pub tension_rate_m_s: f64,
+}
+
+fn round(v: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (v * k).round() / k
+}
+
+pub fn summary(f: &Flight, out: &Path) -> Summary {
+    let rec = &f.recorder;
+    let last = rec.truth.last().map(|(_, t)| t);
+    let first = rec.truth.first().map(|(_, t)| t);
+    let mut failures = Vec::new();
+    let killed: Vec<u8> = f
+        .faults
+        .iter()
+        .filter(|r| r.fault.kind == super::fault::FaultKind::KillDaemon && r.struck_at_s.is_some())
+        .map(|r| r.fault.drone)
+        .collect();
+    let drone_summaries: Vec<DroneSummary> = (1..=f.drones)
+        .map(|d| {
+            let t = last.and_then(|t| t.drones.iter().find(|x| x.vehicle == d));
+            DroneSummary {
+                drone: d,
+                phases: rec.phases[usize::from(d - 1)].clone(),
+                all_phases_in_order: rec.reached_in_order(d, &PhaseName::MISSION),
+                landed: t.is_some_and(|t| t.landed),
+                disarmed: t.is_some_and(|t| !t.armed),
+                formation_rms_m: rms(rec.formation.iter().filter(|s| s.drone == d).map(|s| s.error_m)),
+                load_estimate_rms_m: rms(rec
+                    .estimates
+                    .iter()
+                    .filter(|s| s.drone == d && s.phase.is_some_and(PhaseName::lifted))
+                    .map(|s| s.position_error_m)),
+            }
+        })
+        .collect();
+    for d in &drone_summaries {
+        if !d.all_phases_in_order {
+            failures.push(format!("drone {} did not reach every mission phase in order", d.drone));
+        }
+        if !(d.landed && d.disarmed) {
+            failures.push(format!("drone {} is not landed and disarmed", d.drone));
+        }
+    }
+    for d in &killed {
+        failures.push(format!("drone {d}'s daemon was killed"));
+    }
+    let lift = rec.max_load_lift_m();
+    if lift < MIN_LIFT_M {
+        failures.push(format!("load lifted {lift:.2} m, less than {MIN_LIFT_M} m"));
+    }
+    let laps = rec.circle_laps(f.plan.circle_radius_m);
+    if laps < 0.9 * f.plan.laps {
+        failures.push(format!("load flew {laps:.2} laps of {}", f.plan.laps));
+    }
+    let load_set_down = match (first, last) {
+        (Some(a), Some(b)) => (a.load.position_ned_m[2] - b.load.position_ned_m[2]).abs() < SET_DOWN_TOLERANCE_M,
+        _ => false,
+    };
+    if !load_set_down {
+        failures.push("the load is not back on the ground".into());
+    }
+    if f.timed_out {
+        failures.push("timed out".into());
+    }
+    let max_height = rec
+        .truth
+        .iter()
+        .map(|(_, t)| -t.load.position_ned_m[2])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (est_m, est_deg, est_n) = rec.estimate_rms();
+    let mut by_phase = BTreeMap::new();
+    for p in PhaseName::ALL.into_iter().filter(|p| p.lifted()) {
+        if let Some(v) = rec.formation_rms_m(Some(p)) {
+            by_phase.insert(p, round(v, 4));
+        }
+    }
+    let daemons = f
+        .usage
+        .iter()
+        .enumerate()
+        .map(|(k, u)| DaemonSummary {
+            drone: (k + 1) as u8,
+            cpu_percent: round(u.cpu_percent, 2),
+            max_rss_mb: round(u.max_rss_mb, 2),
+            sampled_s: round(u.sampled_s, 1),
+            exit_code: f.daemon_exits.get(k).copied().flatten(),
+            killed_by_demo: killed.contains(&((k + 1) as u8)),
+        })
+        .collect();
+    let ulogs = f
+        .logs
+        .iter()
+        .map(|p| p.strip_prefix(out).unwrap_or(p).display().to_string())
+        .collect();
+    let phases_in_order = rec.phases_in_order();
+    Summary {
+        completed: failures.is_empty(),
+        phases: phases_in_order.iter().map(|(p, _)| *p).collect(),
+        duration_s: round(f.duration_s, 2),
+        formation_rms_m: rec.formation_rms_m(None).map(|v| round(v, 4)),
+        load_estimate_rms_m: est_m.map(|v| round(v, 4)),
+        load_estimate_rms_deg: est_deg.map(|v| round(v, 3)),
+        failures,
+        drones: f.drones,
+        phase_first_reached_s: phases_in_order.iter().map(|(p, t)| (*p, round(*t, 2))).collect(),
+        formation_rms_by_phase_m: by_phase,
+        max_load_lift_m: round(lift, 3),
+        max_load_height_m: round(max_height, 3),
+        circle_laps: round(laps, 3),
+        load_set_down,
+        load_estimate_samples: est_n,
+        load_estimates_received: rec.estimates.len(),
+        timed_out: f.timed_out,
+        faults: f.faults.clone(),
+        drone_summaries,
+        daemons,
+        ulogs,
+        trajectory: TrajectorySummary {
+            kind: "circle",
+            radius_m: f.plan.circle_radius_m,
+            speed_m_s: f.plan.circle_speed_m_s,
+            laps: f.plan.laps,
+            takeoff_height_m: f.plan.takeoff_height_m,
+            tension_rate_m_s: f.plan.tension_rate_m_s,
+        },
+    }
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("n/a".to_string(), |v| format!("{v:.digits$}"))
+}
+
+pub fn markdown(f: &Flight, s: &Summary, plots: &[String]) -> String {
+    let mut md = String::new();
+    // `writeln!` into a String cannot fail.
+    let _ = writeln!(md, "# slung-hil demo\n");
+    let _ = writeln!(
+        md,
+        "**{}** in {:.1} s: {} drones, circle of {} m at {} m/s ({} lap), load lifted {:.2} m.\n",
+        if s.completed {
+            "Mission completed"
+        } else {
+            "Mission NOT completed"
+        },
+        s.duration_s,
+        s.drones,
+        f.plan.circle_radius_m,
+        f.plan.circle_speed_m_s,
+        f.plan.laps,
+        s.max_load_lift_m
+    );
+    for why in &s.failures {
+        let _ = writeln!(md, "- {why}");
+    }
+    if !s.failures.is_empty() {
+        md.push('\n');
+    }
+    let _ = writeln!(md, "| figure | value |\n|---|---|");
+    let _ = writeln!(
+        md,
+        "| formation RMS (Hover, Mission, Lowering) | {} m |",
+        opt(s.formation_rms_m, 3)
+    );
+    for (p, v) in &s.formation_rms_by_phase_m {
+        let _ = writeln!(md, "| formation RMS in {p} | {v:.3} m |");
+    }
+    let _ = writeln!(
+        md,
+        "| load estimate RMS | {} m, {} deg |",
+        opt(s.load_estimate_rms_m, 3),
+        opt(s.load_estimate_rms_deg, 2)
+    );
+    let _ = writeln!(md, "| max load height | {:.2} m |", s.max_load_height_m);
+    let _ = writeln!(md, "| circle laps flown by the load | {:.2} |", s.circle_laps);
+    let _ = writeln!(md, "| load set down | {} |", s.load_set_down);
+    let _ = writeln!(md, "\n## Phases\n\n| phase | first reached |\n|---|---|");
+    for (p, t) in &s.phase_first_reached_s {
+        let _ = writeln!(md, "| {p} | {t:.1} s |");
+    }
+    if !s.faults.is_empty() {
+        let _ = writeln!(
+            md,
+            "\n## Faults\n\n| fault | drone | struck | ended |\n|---|---|---|---|"
+        );
+        for r in &s.faults {
+            let _ = writeln!(
+                md,
+                "| {:?} after {} + {} s | {} | {} | {} |",
+                r.fault.kind,
+                r.fault.after_phase,
+                r.fault.delay_s,
+                r.fault.drone,
+                opt(r.struck_at_s, 1),
+                opt(r.ended_at_s, 1)
+            );
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Daemons\n\n| drone | CPU % of a core | max RSS MB | exit |\n|---|---|---|---|"
+    );
+    for d in &s.daemons {
+        let _ = writeln!(
+            md,
+            "| {} | {:.2} | {:.1} | {} |",
+            d.drone,
+            d.cpu_percent,
+            d.max_rss_mb,
+            if d.killed_by_demo {
+                "killed (fault)".to_string()
+            } else {
+                d.exit_code.map_or("signal".to_string(), |c| c.to_string())
+            }
+        );
+    }
+    if !plots.is_empty() {
+        let _ = writeln!(md, "\n## Plots\n");
+        for p in plots {
+            let _ = writeln!(md, "![{p}]({p})\n");
+        }
+    }
+    if !s.ulogs.is_empty() {
+        let _ = writeln!(md, "## Flight logs\n");
+        for l in &s.ulogs {
+            let _ = writeln!(md, "- `{l}`");
+        }
+    }
+    md
+}

@@ -1,0 +1,284 @@
+//! The demo's world and the daemons' configs, made to agree: the world's formation (radius, cable,
+//! attachments, load) is what every core flies, each drone starts on the ground where its
+//! formation slot puts it (`World::formation_offset` and `Formation::drone_in_load` place slot i
+//! at 2 pi i / n, facing the load), and each daemon's `[camera]` is the world's camera.
+
+use std::fmt::Write as _;
+use std::net::{Ipv4Addr, SocketAddr, TcpListener, UdpSocket};
+use std::path::Path;
+
+use anyhow::Context;
+use slung_host_sim::world::{Scenario, WorldConfig};
+
+/// What the demo flies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    pub drones: u8,
+    /// Load lift above its resting height by Tensioning.
+    pub takeoff_height_m: f64,
+    /// Tensioning and Lowering rate.
+    pub tension_rate_m_s: f64,
+    pub circle_radius_m: f64,
+    pub circle_speed_m_s: f64,
+    /// Laps of the circle.
+    pub laps: f64,
+    /// What SIGTERM makes a daemon do while airborne, and the peer-loss wait before landing.
+    pub peer_lost_land_after_s: f64,
+}
+
+impl Plan {
+    /// The thesis circle: 2 m radius at 1.5 m/s, one lap, lifting the load 1.2 m at 0.05 m/s.
+    pub fn thesis(drones: u8) -> Self {
+        Self {
+            drones,
+            takeoff_height_m: 1.2,
+            tension_rate_m_s: 0.05,
+            circle_radius_m: 2.0,
+            circle_speed_m_s: 1.5,
+            laps: 1.0,
+            peer_lost_land_after_s: 5.0,
+        }
+    }
+
+    /// Seconds of circle for the configured laps.
+    pub fn circle_duration_s(&self) -> f64 {
+        self.laps * std::f64::consts::TAU * self.circle_radius_m / self.circle_speed_m_s
+    }
+
+    /// The world: the thesis simulation set-up (2.19 m taut cables, 1.0 m formation radius, the
+    /// 1.62 kg box), starting on the ground, cameras on with half a pixel of noise.
+    pub fn world(&self) -> anyhow::Result<WorldConfig> {
+        let text = format!(
+            "[mission]\ndrones = {}\ntrajectory = \"circle\"\nradius_m = {:?}\nspeed_m_s = {:?}\nduration_s = {:?}\n\
+             [world]\ncable = \"taut\"\ncable_length_m = 2.19\nload_mass_kg = 1.62\nformation_radius_m = 1.0\n\
+             start = \"ground\"\n[sensors]\ncamera = true\npixel_noise_px = 0.5\n",
+            self.drones,
+            self.circle_radius_m,
+            self.circle_speed_m_s,
+            self.circle_duration_s()
+        );
+        let scenario = Scenario::from_toml_str(&text, "<demo scenario>").context("the demo scenario")?;
+        Ok(WorldConfig::from_scenario(&scenario))
+    }
+}
+
+/// Where one daemon talks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Endpoints {
+    /// Zenoh listen port of each daemon (index i - 1).
+    pub bus_ports: Vec<u16>,
+    /// Camera UDP port of each daemon.
+    pub camera_ports: Vec<u16>,
+    /// The demo's own ground-station Zenoh port.
+    pub gcs_port: u16,
+}
+
+impl Endpoints {
+    /// Free loopback ports (asked of the kernel, so parallel demos do not collide).
+    pub fn allocate(drones: u8) -> anyhow::Result<Self> {
+        // Hold every listener until all are chosen so no port is handed out twice.
+        let mut held_tcp = Vec::new();
+        let mut held_udp = Vec::new();
+        let mut bus_ports = Vec::new();
+        let mut camera_ports = Vec::new();
+        for _ in 0..=drones {
+            let l = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).context("finding a free TCP port")?;
+            bus_ports.push(l.local_addr()?.port());
+            held_tcp.push(l);
+        }
+        for _ in 0..drones {
+            let s = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).context("finding a free UDP port")?;
+            camera_ports.push(s.local_addr()?.port());
+            held_udp.push(s);
+        }
+        let gcs_port = bus_ports.pop().context("one port per drone and the GCS were bound")?;
+        Ok(Self {
+            bus_ports,
+            camera_ports,
+            gcs_port,
+        })
+    }
+
+    pub fn camera_destinations(&self) -> Vec<SocketAddr> {
+        self.camera_ports
+            .iter()
+            .map(|p| SocketAddr::from((Ipv4Addr::LOCALHOST, *p)))
+            .collect()
+    }
+
+    fn bus_endpoint(port: u16) -> String {
+        format!("tcp/127.0.0.1:{port}")
+    }
+
+    /// The ground station's `[bus]` table.
+    pub fn gcs_bus_toml(&self) -> String {
+        let connect: Vec<String> = self.bus_ports.iter().map(|p| Self::bus_endpoint(*p)).collect();
+        format!(
+            "mode = \"peer\"\nlisten = [\"{}\"]\nconnect = {}\nmulticast_scouting = false\nkey_prefix = \"slung\"\n",
+            Self::bus_endpoint(self.gcs_port),
+            toml_strings(&connect)
+        )
+    }
+}
+
+fn toml_strings(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", quoted.join(", "))
+}
+
+fn toml_f64s(v: &[f64]) -> String {
+    let items: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
+    format!("[{}]", items.join(", "))
+}
+
+/// Daemon `drone`'s TOML (interfaces7.md): the core flies the world's formation, the autopilot
+/// is the emulated Pixhawk on `pty_path`, Zenoh stays on loopback.
+pub fn daemon_toml(
+    plan: &Plan,
+    world: &WorldConfig,
+    drone: u8,
+    pty_path: &Path,
+    endpoints: &Endpoints,
+    log_dir: &Path,
+) -> String {
+    let i = usize::from(drone - 1);
+    let load = &world.load;
+    let cam = &world.sensors.camera;
+    let rest_z = -load.size_m[2] / 2.0 + world.ground.compression_m;
+    let connect: Vec<String> = endpoints
+        .bus_ports
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != i)
+        .map(|(_, p)| Endpoints::bus_endpoint(*p))
+        .collect();
+    let mut s = String::new();
+    // `write!` into a String cannot fail.
+    let _ = write!(
+        s,
+        "# slung-hil demo: drone {drone} of {n}\n\
+         [core]\ndrone_id = {drone}\ndrones = {n}\n\n\
+         [core.formation]\nradius_m = {r:?}\ncable_length_m = {l:?}\nattach_radius_m = {ra:?}\nload_attach_z_m = {az:?}\n\
+         drone_attach_z_m = {dz:?}\n\n\
+         [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [0.0, 0.0]\n\
+         load_start_yaw_rad = 0.0\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
+         [core.trajectory]\nkind = \"circle\"\nradius_m = {cr:?}\nspeed_m_s = {cv:?}\nduration_s = {cd:?}\n\n\
+         [core.safety]\npeer_lost_land_after_s = {pl:?}\n\n\
+         [autopilot]\nconnection = \"serial:{pty}:921600\"\n\n\
+         [bus]\nmode = \"peer\"\nlisten = [\"{listen}\"]\nconnect = {connect}\nmulticast_scouting = false\n\
+         key_prefix = \"slung\"\n\n\
+         [camera]\nlisten = \"udp:127.0.0.1:{cport}\"\nfx_px = {fx:?}\nfy_px = {fy:?}\ncx_px = {cx:?}\ncy_px = {cy:?}\n\
+         width_px = {w:?}\nheight_px = {h:?}\ntilt_deg = {tilt:?}\nposition_frd_m = {cpos}\nmarker_size_m = {ms:?}\n\n\
+         [estimator]\nload_mass_kg = {mass:?}\n\n\
+         [log]\ndir = {log:?}\nsync_interval_s = 1.0\n\n\
+         [logging]\ntarget = \"stderr\"\nfilter = \"info\"\n\n\
+         [shutdown]\nairborne = \"land\"\ntimeout_s = 30.0\n",
+        n = plan.drones,
+        r = world.formation_radius_m as f32,
+        l = world.cable.length_m as f32,
+        ra = load.attach_radius_m as f32,
+        az = load.attach_z_m as f32,
+        dz = world.drone_attach_frd_m[2] as f32,
+        rest_z = rest_z as f32,
+        th = plan.takeoff_height_m as f32,
+        rate = plan.tension_rate_m_s as f32,
+        cr = plan.circle_radius_m as f32,
+        cv = plan.circle_speed_m_s as f32,
+        cd = plan.circle_duration_s() as f32,
+        pl = plan.peer_lost_land_after_s as f32,
+        pty = pty_path.display(),
+        listen = Endpoints::bus_endpoint(endpoints.bus_ports[i]),
+        connect = toml_strings(&connect),
+        cport = endpoints.camera_ports[i],
+        fx = cam.fx_px,
+        fy = cam.fy_px,
+        cx = cam.cx_px,
+        cy = cam.cy_px,
+        w = f64::from(cam.width_px),
+        h = f64::from(cam.height_px),
+        tilt = cam.tilt_deg,
+        cpos = toml_f64s(&cam.position_frd_m),
+        ms = load.marker_side_m,
+        mass = load.mass_kg,
+        log = log_dir.display().to_string(),
+    );
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slung_firmware::daemon::DaemonConfig;
+    use slung_firmware::formation::Formation;
+    use slung_host_sim::world::World;
+
+    fn configs() -> (Plan, WorldConfig, Vec<DaemonConfig>) {
+        let plan = Plan::thesis(3);
+        let world = plan.world().unwrap();
+        let endpoints = Endpoints::allocate(3).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let daemons = (1..=3)
+            .map(|d| {
+                let text = daemon_toml(&plan, &world, d, Path::new("/dev/pts/9"), &endpoints, dir.path());
+                let path = dir.path().join(format!("daemon{d}.toml"));
+                std::fs::write(&path, text).unwrap();
+                DaemonConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
+            })
+            .collect();
+        (plan, world, daemons)
+    }
+
+    #[test]
+    fn generated_configs_validate_and_put_each_drone_in_its_slot() {
+        let (_, world_cfg, daemons) = configs();
+        let world = World::new(world_cfg).unwrap();
+        for (k, d) in daemons.iter().enumerate() {
+            assert_eq!(usize::from(d.core.drone_id), k + 1);
+            let f = Formation::new(&d.core.formation, d.core.drones);
+            let (off, yaw) = world.formation_offset(k);
+            let slot = f.drone_in_load(k as u8);
+            let t = slot.translation.vector;
+            // Same place in the load frame and the same heading as the world's start.
+            assert!((f64::from(t.x) - off.x).abs() < 1e-5 && (f64::from(t.y) - off.y).abs() < 1e-5);
+            assert!((f64::from(t.z) - off.z).abs() < 1e-5, "{} vs {}", t.z, off.z);
+            let (_, _, slot_yaw) = slot.rotation.euler_angles();
+            let dyaw = slung_firmware::formation::wrap_pi(slot_yaw - yaw as f32);
+            assert!(dyaw.abs() < 1e-5);
+            // The drone stands where the core expects its slot: straight under it.
+            let p = world.drone(k).pos_ned_m;
+            assert!((p.x - off.x).abs() < 1e-9 && (p.y - off.y).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn daemon_camera_is_the_worlds_camera() {
+        let (_, world, daemons) = configs();
+        let cam = &world.sensors.camera;
+        for d in &daemons {
+            let c = d.camera.as_ref().expect("every demo daemon has a camera");
+            assert_eq!(
+                (c.fx_px, c.fy_px, c.cx_px, c.cy_px),
+                (cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px)
+            );
+            assert_eq!(
+                (c.width_px, c.height_px),
+                (f64::from(cam.width_px), f64::from(cam.height_px))
+            );
+            assert_eq!((c.tilt_deg, c.position_frd_m), (cam.tilt_deg, cam.position_frd_m));
+            assert_eq!(c.marker_size_m, world.load.marker_side_m);
+        }
+    }
+
+    #[test]
+    fn each_daemon_listens_on_its_own_port_and_connects_to_the_others() {
+        let (_, _, daemons) = configs();
+        for (k, d) in daemons.iter().enumerate() {
+            assert_eq!(d.bus.listen.len(), 1);
+            assert_eq!(d.bus.connect.len(), 2);
+            assert!(!d.bus.multicast_scouting);
+            for (j, other) in daemons.iter().enumerate() {
+                assert_eq!(d.bus.connect.contains(&other.bus.listen[0]), j != k);
+            }
+        }
+    }
+}

@@ -1,0 +1,217 @@
+//! Where the residual lives: by channel and phase, by regime (speed, acceleration, cable angle),
+//! by frequency; and the floor measurement noise alone would leave.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::evaluate::{Replay, Residuals};
+use super::flight::Flight;
+
+const CHANNELS: [&str; 6] = [
+    "load_pos_north",
+    "load_pos_east",
+    "load_pos_down",
+    "load_att_roll",
+    "load_att_pitch",
+    "load_att_yaw",
+];
+
+/// One channel in one phase: its share of the residual energy of its kind (position channels
+/// share the squared position error, attitude channels the squared attitude error).
+#[derive(Debug, Clone, Serialize)]
+pub struct Share {
+    pub channel: &'static str,
+    pub phase: &'static str,
+    pub share: f64,
+    /// RMS of the channel in the phase: metres or degrees.
+    pub rms: f64,
+    pub samples: usize,
+}
+
+/// Channel x phase shares, largest first.
+pub fn shares(flights: &[Flight], res: &Residuals) -> Vec<Share> {
+    let mut sums: BTreeMap<(&'static str, usize), (f64, usize)> = BTreeMap::new();
+    let (mut pos_total, mut att_total) = (0.0, 0.0);
+    for r in &res.samples {
+        let phase = flights[r.flight].phase[r.sample];
+        for c in 0..6 {
+            let v = if c < 3 { r.pos_m[c] } else { r.att_rad[c - 3] };
+            let e = sums.entry((phase, c)).or_default();
+            e.0 += v * v;
+            e.1 += 1;
+            if c < 3 {
+                pos_total += v * v;
+            } else {
+                att_total += v * v;
+            }
+        }
+    }
+    let mut out: Vec<Share> = sums
+        .into_iter()
+        .map(|((phase, c), (sum, n))| {
+            let total = if c < 3 { pos_total } else { att_total };
+            let rms = (sum / n.max(1) as f64).sqrt();
+            Share {
+                channel: CHANNELS[c],
+                phase,
+                share: if total > 0.0 { sum / total } else { 0.0 },
+                rms: if c < 3 { rms } else { rms.to_degrees() },
+                samples: n,
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| b.share.total_cmp(&a.share));
+    out
+}
+
+/// The residual in one bin of one regime variable, before and after the selected effects.
+#[derive(Debug, Clone, Serialize)]
+pub struct RegimeBin {
+    pub regime: &'static str,
+    pub bin: String,
+    pub samples: usize,
+    pub load_pos_rms_m: f64,
+    pub load_pos_rms_after_m: f64,
+}
+
+fn regime_values(flight: &Flight, k: usize) -> [f64; 3] {
+    let (vel, _) = flight.load_rates_at(k);
+    let t = flight.t_s[k];
+    let h = 0.1;
+    let acc = (0..flight.drones())
+        .map(|i| ((flight.drone_at(i, t + h).vel - flight.drone_at(i, t - h).vel) / (2.0 * h)).norm())
+        .sum::<f64>()
+        / flight.drones().max(1) as f64;
+    let angle = (0..flight.drones())
+        .map(|i| {
+            let d = flight.drone_pos[i][k] - flight.load_pos[k];
+            (d.x.hypot(d.y)).atan2(-d.z).to_degrees()
+        })
+        .sum::<f64>()
+        / flight.drones().max(1) as f64;
+    [vel.norm(), acc, angle]
+}
+
+const REGIMES: [(&str, [f64; 2], &str); 3] = [
+    ("load_speed_m_s", [0.2, 0.5], "m/s"),
+    ("drone_accel_m_s2", [0.3, 1.0], "m/s^2"),
+    ("cable_angle_deg", [22.0, 26.0], "deg"),
+];
+
+/// Residual by regime: three bins per variable.
+pub fn regimes(flights: &[Flight], before: &Residuals, after: &Residuals) -> Vec<RegimeBin> {
+    let mut out = Vec::new();
+    for (j, (name, edges, unit)) in REGIMES.iter().enumerate() {
+        let mut acc = [(0.0, 0.0, 0usize); 3];
+        for (b, a) in before.samples.iter().zip(&after.samples) {
+            let v = regime_values(&flights[b.flight], b.sample)[j];
+            let bin = if v < edges[0] {
+                0
+            } else if v < edges[1] {
+                1
+            } else {
+                2
+            };
+            acc[bin].0 += b.pos_m.norm_squared();
+            acc[bin].1 += a.pos_m.norm_squared();
+            acc[bin].2 += 1;
+        }
+        let labels = [
+            format!("< {} {unit}", edges[0]),
+            format!("{}-{} {unit}", edges[0], edges[1]),
+            format!(">= {} {unit}", edges[1]),
+        ];
+        for (bin, (sb, sa, n)) in acc.iter().enumerate() {
+            out.push(RegimeBin {
+                regime: name,
+                bin: labels[bin].clone(),
+                samples: *n,
+                load_pos_rms_m: (sb / (*n).max(1) as f64).sqrt(),
+                load_pos_rms_after_m: (sa / (*n).max(1) as f64).sqrt(),
+            });
+        }
+    }
+    out
+}
+
+/// Share of the position residual's energy in a frequency band (per restart window, DFT).
+#[derive(Debug, Clone, Serialize)]
+pub struct Band {
+    pub band: &'static str,
+    pub share: f64,
+}
+
+const BANDS: [(&str, f64, f64); 3] = [
+    ("below 0.5 Hz (offsets, drift)", 0.0, 0.5),
+    ("0.5-2 Hz (swing)", 0.5, 2.0),
+    ("above 2 Hz", 2.0, f64::INFINITY),
+];
+
+pub fn bands(flights: &[Flight], res: &Residuals) -> Vec<Band> {
+    let mut energy = [0.0; 3];
+    let mut start = 0;
+    while start < res.samples.len() {
+        let (f, w) = (res.samples[start].flight, res.samples[start].window);
+        let end = res.samples[start..]
+            .iter()
+            .position(|r| r.flight != f || r.window != w)
+            .map_or(res.samples.len(), |p| start + p);
+        let window = &res.samples[start..end];
+        let n = window.len();
+        if n >= 4 {
+            let t = &flights[f].t_s;
+            let span = t[window[n - 1].sample] - t[window[0].sample];
+            let dt = span / (n - 1) as f64;
+            for k in 0..=n / 2 {
+                let freq = k as f64 / (n as f64 * dt);
+                let mut e = 0.0;
+                for axis in 0..3 {
+                    let (mut re, mut im) = (0.0, 0.0);
+                    for (j, r) in window.iter().enumerate() {
+                        let phase = -2.0 * std::f64::consts::PI * (k * j) as f64 / n as f64;
+                        re += r.pos_m[axis] * phase.cos();
+                        im += r.pos_m[axis] * phase.sin();
+                    }
+                    e += re * re + im * im;
+                }
+                // One-sided spectrum: interior bins stand for their negative-frequency twins too.
+                let weight = if k == 0 || 2 * k == n { 1.0 } else { 2.0 };
+                if let Some(b) = BANDS.iter().position(|(_, lo, hi)| freq >= *lo && freq < *hi) {
+                    energy[b] += weight * e;
+                }
+            }
+        }
+        start = end;
+    }
+    let total: f64 = energy.iter().sum();
+    BANDS
+        .iter()
+        .zip(energy)
+        .map(|((band, _, _), e)| Band {
+            band,
+            share: if total > 0.0 { e / total } else { 0.0 },
+        })
+        .collect()
+}
+
+/// The gap a perfect model would still show: the measurement noise at each scored sample, at the
+/// restart state, and the restart velocity's error (a central difference of noisy positions)
+/// carried across the window.
+pub fn noise_floor(flights: &[Flight], sigma_m: f64, replay: &Replay) -> super::NoiseFloor {
+    let dt = flights
+        .iter()
+        .map(|f| f.duration_s() / (f.len().max(2) - 1) as f64)
+        .fold(f64::INFINITY, f64::min);
+    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.1 };
+    let sigma_v = sigma_m / (2f64.sqrt() * dt);
+    let per_axis = 2.0 * sigma_m * sigma_m + sigma_v * sigma_v * replay.window_s * replay.window_s / 3.0;
+    let pos = (3.0 * per_axis).sqrt();
+    // Attitude from marker positions about the attachment radius: the same noise over 0.1 m.
+    let att = (pos / 0.1).to_degrees();
+    super::NoiseFloor {
+        load_pos_rms_m: pos,
+        load_att_rms_deg: att,
+        position_sigma_m: sigma_m,
+    }
+}

@@ -1,0 +1,35 @@
+//! `slung-hil diagnose` on the command line: progress on stderr, the JSON to a file or stdout,
+//! the markdown report into a directory.
+
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+
+use super::{Inputs, diagnose, report};
+
+pub fn run(inputs: &Inputs, json: Option<&Path>, report_dir: Option<&Path>) -> anyhow::Result<()> {
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let d = diagnose(inputs, |step| bar.set_message(step.to_string()))?;
+    bar.finish_and_clear();
+    let text = serde_json::to_string_pretty(&d)?;
+    match json {
+        Some(path) => std::fs::write(path, &text).with_context(|| format!("--json {}", path.display()))?,
+        None => writeln!(std::io::stdout().lock(), "{text}")?,
+    }
+    if let Some(dir) = report_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("--report {}", dir.display()))?;
+        let path = dir.join("report.md");
+        std::fs::write(&path, report::markdown(&d)).with_context(|| format!("writing {}", path.display()))?;
+    }
+    eprintln!(
+        "held-out load position gap {:.3} m -> {:.3} m ({:.0} % shrink) with [{}]; noise floor {:.3} m",
+        d.nominal.holdout_gap.load_pos_rms_m,
+        d.final_.holdout_gap.load_pos_rms_m,
+        100.0 * d.final_.shrink,
+        d.selected.join(", "),
+        d.noise_floor.load_pos_rms_m
+    );
+    Ok(())
+}

@@ -1,0 +1,336 @@
+//! `slung-hil diagnose`: the sim-to-real gap diagnosis of DESIGN.md §5.
+//!
+//! 1. Where: the nominal model replays each flight from its logged drone motion, restarting from the
+//!    logged load state every few seconds; the residual is broken down by channel, phase, regime
+//!    and frequency ([`breakdown`]).
+//! 2. Which effect: each candidate ([`effects::EFFECTS`]) is fitted on the training flights
+//!    ([`fit`]) and scored on the held-out ones; effects are selected greedily while the held-out
+//!    gain is significant (a paired test over restart windows, and larger than the noise floor).
+//! 3. How far: the held-out gap before and after.
+//!
+//! The tool reads only what a log holds; it never sees the parameters of whatever made the data.
+
+pub mod breakdown;
+pub mod cli;
+pub mod effects;
+pub mod evaluate;
+pub mod fit;
+pub mod flight;
+pub mod model;
+pub mod reference;
+pub mod report;
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use effects::{EFFECTS, Effect};
+use evaluate::{Gap, Replay, Residuals, residuals};
+use flight::Flight;
+use model::Params;
+
+/// Most effects selected (DESIGN.md §5, issue 9).
+pub const MAX_SELECTED: usize = 3;
+/// A held-out gain is significant when the paired t statistic over windows exceeds this...
+const T_CRITICAL: f64 = 2.0;
+/// ...and the position gap shrinks by more than this fraction of the noise floor.
+const MIN_GAIN_OF_NOISE_FLOOR: f64 = 0.1;
+
+/// What the diagnosis was given.
+#[derive(Debug, Clone, Default)]
+pub struct Inputs {
+    pub train: Vec<PathBuf>,
+    pub holdout: Vec<PathBuf>,
+    /// Simulated runs of the same missions by another simulator, compared with the held-out flights.
+    pub reference_sim: Vec<PathBuf>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct GapReport {
+    pub holdout_gap: Gap,
+    pub train_gap: Gap,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EffectReport {
+    pub name: &'static str,
+    /// Fitted values by parameter name; null where the effect cannot be identified from these logs.
+    pub params: Option<serde_json::Map<String, serde_json::Value>>,
+    pub holdout_gap: Gap,
+    /// Fraction of the nominal held-out position gap removed.
+    pub holdout_shrink: f64,
+    pub holdout_shrink_att: f64,
+    pub significant: bool,
+    /// Paired t statistic of the per-window cost reduction on the held-out flights.
+    pub t_stat: f64,
+    pub identifiable: bool,
+    pub note: Option<&'static str>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FinalReport {
+    pub holdout_gap: Gap,
+    pub shrink: f64,
+    pub shrink_att: f64,
+    pub params: serde_json::Map<String, serde_json::Value>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct NoiseFloor {
+    pub load_pos_rms_m: f64,
+    pub load_att_rms_deg: f64,
+    /// Per-axis mocap position noise the floor is built from.
+    pub position_sigma_m: f64,
+}
+
+/// The whole diagnosis (the contract's JSON).
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnosis {
+    pub train: Vec<String>,
+    pub holdout: Vec<String>,
+    pub window_s: f64,
+    pub nominal: GapReport,
+    #[serde(rename = "where")]
+    pub where_: Vec<breakdown::Share>,
+    pub regimes: Vec<breakdown::RegimeBin>,
+    pub frequency: Vec<breakdown::Band>,
+    pub effects: Vec<EffectReport>,
+    pub selected: Vec<&'static str>,
+    #[serde(rename = "final")]
+    pub final_: FinalReport,
+    pub noise_floor: NoiseFloor,
+    pub reference_sim: Vec<reference::Comparison>,
+    /// Residuals kept for the report's plots (not serialised).
+    #[serde(skip)]
+    pub plot_data: report::PlotData,
+}
+
+fn load(paths: &[PathBuf], what: &str) -> anyhow::Result<Vec<Flight>> {
+    paths
+        .iter()
+        .map(|path| {
+            let log = crate::logs::musls::read(path).with_context(|| format!("{what} log"))?;
+            let flight = Flight::from_musls(&log);
+            if flight.len() < 10 {
+                anyhow::bail!("{what} log {}: only {} samples", path.display(), flight.len());
+            }
+            Ok(flight)
+        })
+        .collect()
+}
+
+fn shrink(before: f64, after: f64) -> f64 {
+    if before > 0.0 { 1.0 - after / before } else { 0.0 }
+}
+
+/// Paired t statistic of `before - after` over windows.
+fn paired_t(before: &[f64], after: &[f64]) -> f64 {
+    let d: Vec<f64> = before.iter().zip(after).map(|(b, a)| b - a).collect();
+    let n = d.len() as f64;
+    if d.len() < 2 {
+        return 0.0;
+    }
+    let mean = d.iter().sum::<f64>() / n;
+    let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    if var <= 0.0 {
+        return if mean > 0.0 { f64::INFINITY } else { 0.0 };
+    }
+    mean / (var / n).sqrt()
+}
+
+fn param_map(effect: &Effect, values: &[f64]) -> serde_json::Map<String, serde_json::Value> {
+    effect
+        .params
+        .iter()
+        .zip(values)
+        .map(|(spec, v)| (spec.name.to_string(), serde_json::json!(v)))
+        .collect()
+}
+
+/// A fitted candidate.
+struct Candidate {
+    effect: &'static Effect,
+    values: Vec<f64>,
+    model: Params,
+    holdout: Residuals,
+    identifiable: bool,
+}
+
+/// Fits `effect` on the training flights on top of `base`, and scores it on the held-out ones.
+fn fit_effect(
+    effect: &'static Effect,
+    base: &Params,
+    train: &[Flight],
+    holdout: &[Flight],
+    replay: &Replay,
+) -> Candidate {
+    let cost_of = |values: &[f64]| {
+        let mut m = base.clone();
+        effect.apply(values, &mut m);
+        residuals(train, &m, replay).cost()
+    };
+    // An effect the replay cannot feel (the drones' motion is the input) has a flat cost.
+    let lo: Vec<f64> = effect.params.iter().map(|s| s.min).collect();
+    let hi: Vec<f64> = effect.params.iter().map(|s| s.max).collect();
+    let (c_lo, c_hi, c_nom) = (cost_of(&lo), cost_of(&hi), cost_of(&effect.nominal()));
+    let identifiable = (c_lo - c_nom).abs().max((c_hi - c_nom).abs()) > 1e-9 * c_nom.max(1e-12);
+    let values = if identifiable {
+        fit::minimise(effect.params, &effect.nominal(), cost_of).0
+    } else {
+        effect.nominal()
+    };
+    let mut model = base.clone();
+    effect.apply(&values, &mut model);
+    let holdout = residuals(holdout, &model, replay);
+    Candidate {
+        effect,
+        values,
+        model,
+        holdout,
+        identifiable,
+    }
+}
+
+/// Runs the diagnosis; `progress` hears what it is doing.
+pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Result<Diagnosis> {
+    let train = load(&inputs.train, "--train")?;
+    let holdout = load(&inputs.holdout, "--holdout")?;
+    let replay = Replay::default();
+    let nominal = Params::musls_rig();
+
+    progress("nominal replay");
+    let nominal_train = residuals(&train, &nominal, &replay);
+    let nominal_holdout = residuals(&holdout, &nominal, &replay);
+    if nominal_holdout.samples.is_empty() {
+        anyhow::bail!("--holdout: no sample with the load lifted to score the model on");
+    }
+    if nominal_train.samples.is_empty() {
+        anyhow::bail!("--train: no sample with the load lifted to fit the effects on");
+    }
+    let gap0 = nominal_holdout.gap();
+    let sigma = holdout
+        .iter()
+        .chain(&train)
+        .filter_map(Flight::position_noise_m)
+        .fold(f64::INFINITY, f64::min);
+    let sigma = if sigma.is_finite() { sigma } else { 0.0 };
+    let noise_floor = breakdown::noise_floor(&holdout, sigma, &replay);
+
+    let mut effects_report = Vec::new();
+    let mut current = nominal.clone();
+    let mut current_holdout = nominal_holdout.clone();
+    let mut selected: Vec<&'static str> = Vec::new();
+    let mut final_values = serde_json::Map::new();
+    for round in 0..MAX_SELECTED {
+        let mut best: Option<(Candidate, f64)> = None;
+        for effect in EFFECTS.iter().filter(|e| !selected.contains(&e.name)) {
+            progress(&format!("round {}: fitting {}", round + 1, effect.name));
+            let cand = fit_effect(effect, &current, &train, &holdout, &replay);
+            let t = paired_t(&current_holdout.window_costs(), &cand.holdout.window_costs());
+            if round == 0 {
+                let gap = cand.holdout.gap();
+                effects_report.push(EffectReport {
+                    name: effect.name,
+                    params: cand.identifiable.then(|| param_map(effect, &cand.values)),
+                    holdout_gap: gap,
+                    holdout_shrink: shrink(gap0.load_pos_rms_m, gap.load_pos_rms_m),
+                    holdout_shrink_att: shrink(gap0.load_att_rms_deg, gap.load_att_rms_deg),
+                    significant: false,
+                    t_stat: t,
+                    identifiable: cand.identifiable,
+                    note: (!cand.identifiable).then_some(if effect.drone_side {
+                        "acts on the drones, whose measured motion is this replay's input"
+                    } else {
+                        "the held-out cost does not depend on it on these flights"
+                    }),
+                });
+            }
+            let gain = current_holdout.gap().load_pos_rms_m - cand.holdout.gap().load_pos_rms_m;
+            let significant =
+                cand.identifiable && t > T_CRITICAL && gain > MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m;
+            if round == 0
+                && let Some(r) = effects_report.last_mut()
+            {
+                r.significant = significant;
+            }
+            let cost = cand.holdout.cost();
+            if significant && best.as_ref().is_none_or(|(_, c)| cost < *c) {
+                best = Some((cand, cost));
+            }
+        }
+        let Some((cand, _)) = best else { break };
+        selected.push(cand.effect.name);
+        final_values.extend(param_map(cand.effect, &cand.values));
+        current = cand.model;
+        current_holdout = cand.holdout;
+    }
+    effects_report.sort_by(|a, b| b.holdout_shrink.total_cmp(&a.holdout_shrink));
+
+    let final_gap = current_holdout.gap();
+    progress("breakdown and reference simulations");
+    let where_ = breakdown::shares(&holdout, &nominal_holdout);
+    let regimes = breakdown::regimes(&holdout, &nominal_holdout, &current_holdout);
+    let frequency = breakdown::bands(&holdout, &nominal_holdout);
+    let reference_sim = reference::compare(&inputs.reference_sim, &holdout, &nominal, &current)?;
+    let plot_data = report::PlotData::new(&holdout, &nominal_holdout, &current_holdout);
+    Ok(Diagnosis {
+        train: train.iter().map(|f| f.name.clone()).collect(),
+        holdout: holdout.iter().map(|f| f.name.clone()).collect(),
+        window_s: replay.window_s,
+        nominal: GapReport {
+            holdout_gap: gap0,
+            train_gap: nominal_train.gap(),
+        },
+        where_,
+        regimes,
+        frequency,
+        effects: effects_report,
+        selected,
+        final_: FinalReport {
+            holdout_gap: final_gap,
+            shrink: shrink(gap0.load_pos_rms_m, final_gap.load_pos_rms_m),
+            shrink_att: shrink(gap0.load_att_rms_deg, final_gap.load_att_rms_deg),
+            params: final_values,
+        },
+        noise_floor,
+        reference_sim,
+        plot_data,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn musls(name: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/musls")
+            .join(name)
+    }
+
+    #[test]
+    fn real_flights_the_fitted_effects_shrink_the_held_out_gap() {
+        let inputs = Inputs {
+            train: vec![musls("real_2025_07_30_01_19_58.txt")],
+            holdout: vec![musls("real_2025_07_30_20_44_05.txt")],
+            reference_sim: vec![
+                musls("sim_2025_08_26_20_49_51.txt"),
+                musls("sim_2025_08_25_21_36_55.txt"),
+            ],
+        };
+        let d = diagnose(&inputs, |_| {}).expect("the real logs diagnose");
+        eprintln!("{}", report::markdown(&d));
+        assert!(!d.selected.is_empty(), "the real flights depart from the nominal model");
+        assert!(d.final_.shrink > 0.1, "held-out shrink {}", d.final_.shrink);
+        // Nothing a model could fix lies below the floor the mocap noise and the restarts leave.
+        assert!(d.final_.holdout_gap.load_pos_rms_m > d.noise_floor.load_pos_rms_m);
+        let r = &d.reference_sim;
+        assert_eq!(
+            r.len(),
+            2,
+            "both reference runs share the LINEAR_SHM stage with the held-out flight"
+        );
+        assert!(r.iter().all(|c| c.ours_final_load_rms_m < c.ours_nominal_load_rms_m));
+    }
+}

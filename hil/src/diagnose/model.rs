@@ -1,0 +1,366 @@
+//! The reduced-order load model the diagnosis replays: a rigid load hung from the measured drones
+//! by massless cables that go slack, plus the candidate effects as parameterised additions.
+//!
+//! The drones are the input (their measured motion moves the cables' upper ends); the load's pose
+//! is the output. The nominal model is the thesis's: inextensible (here: Kevlar-stiff) massless
+//! cables, no drag, no wind, ideal sensors.
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+use super::flight::Flight;
+
+const GRAVITY_M_S2: f64 = 9.806_65;
+const AIR_DENSITY_KG_M3: f64 = 1.225;
+/// Kevlar: stiff enough to act as a constraint, soft enough for a 1 ms explicit step.
+pub const NOMINAL_STIFFNESS_N: f64 = 1.0e5;
+/// Ground contact (the load resting before the lift).
+const GROUND_STIFFNESS_N_M: f64 = 2.0e4;
+const GROUND_DAMPING_N_S_M: f64 = 400.0;
+
+/// The model's parameters: the nominal rig plus every candidate effect (zero = absent).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    pub cable_length_m: f64,
+    pub load_mass_kg: f64,
+    /// Box dimensions for the inertia (x, y, z), metres.
+    pub load_size_m: [f64; 3],
+    pub load_attach_radius_m: f64,
+    /// Height of the attachments above the load's centre of mass (its top face): what makes a
+    /// hanging load level itself.
+    pub load_attach_height_m: f64,
+    /// Axial stiffness EA.
+    pub cable_stiffness_n: f64,
+    /// Damping ratio of each cable's axial mode (numerical as much as physical).
+    pub cable_damping_ratio: f64,
+    pub dt_s: f64,
+    // Candidate effects.
+    pub cable_linear_density_kg_m: f64,
+    pub attachment_offset_m: f64,
+    pub load_drag_cd_area_m2: f64,
+    pub wind_ned_m_s: [f64; 3],
+    /// The wind acts through this drag area when `load_drag_cd_area_m2` is zero.
+    pub wind_cd_area_m2: f64,
+    pub sensor_latency_s: f64,
+    pub load_mass_error_kg: f64,
+    pub cable_length_error_m: f64,
+    /// Drone-side effects: with the drones' measured motion as input they cannot change the load.
+    pub thrust_scale: f64,
+    pub drone_drag_coeff: f64,
+}
+
+impl Params {
+    /// The musls rig (data/musls/FORMAT.md): 2.421 m cables, 0.1 m connection radius; the thesis load.
+    pub fn musls_rig() -> Self {
+        Self {
+            cable_length_m: 2.421,
+            load_mass_kg: 1.62,
+            load_size_m: [0.3, 0.3, 0.2],
+            load_attach_radius_m: 0.1,
+            load_attach_height_m: 0.1,
+            cable_stiffness_n: NOMINAL_STIFFNESS_N,
+            cable_damping_ratio: 0.2,
+            dt_s: 1e-3,
+            cable_linear_density_kg_m: 0.0,
+            attachment_offset_m: 0.0,
+            load_drag_cd_area_m2: 0.0,
+            wind_ned_m_s: [0.0; 3],
+            wind_cd_area_m2: 1.05 * 0.3 * 0.2,
+            sensor_latency_s: 0.0,
+            load_mass_error_kg: 0.0,
+            cable_length_error_m: 0.0,
+            thrust_scale: 1.0,
+            drone_drag_coeff: 0.0,
+        }
+    }
+
+    fn mass_kg(&self) -> f64 {
+        (self.load_mass_kg + self.load_mass_error_kg).max(0.05)
+    }
+
+    fn inertia(&self) -> Matrix3<f64> {
+        let m = self.mass_kg();
+        let [x, y, z] = self.load_size_m;
+        Matrix3::from_diagonal(&Vector3::new(
+            m * (y * y + z * z) / 12.0,
+            m * (x * x + z * z) / 12.0,
+            m * (x * x + y * y) / 12.0,
+        ))
+    }
+}
+
+/// The load's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadState {
+    pub pos: Vector3<f64>,
+    pub vel: Vector3<f64>,
+    pub att: UnitQuaternion<f64>,
+    /// Body frame (FRD).
+    pub omega: Vector3<f64>,
+}
+
+/// Where each cable meets the load, in the load's body frame, found from the flight itself: while
+/// the load hangs, each attachment lies towards its drone (the mean direction over lifted samples).
+pub fn attachment_points(flight: &Flight, params: &Params) -> Vec<Vector3<f64>> {
+    (0..flight.drones())
+        .map(|i| {
+            let mut sum = Vector3::zeros();
+            for k in
+                (0..flight.len()).filter(|&k| flight.load_valid[k] && flight.ground_z_m - flight.load_pos[k].z > 0.3)
+            {
+                let body = flight.load_att[k].inverse() * (flight.drone_pos[i][k] - flight.load_pos[k]);
+                let horizontal = Vector3::new(body.x, body.y, 0.0);
+                if horizontal.norm() > 1e-6 {
+                    sum += horizontal.normalize();
+                }
+            }
+            let dir = if sum.norm() > 1e-9 {
+                sum.normalize()
+            } else {
+                Vector3::x()
+            };
+            dir * params.load_attach_radius_m - Vector3::z() * params.load_attach_height_m
+        })
+        .collect()
+}
+
+/// The logged state made consistent with the model: the load moved (attitude kept) to the nearest
+/// position where no cable is longer than the model allows, by cyclic projection onto each cable's
+/// reach. Without it a model with shorter cables than the rig starts with its cables overstretched.
+pub fn consistent_start(
+    flight: &Flight,
+    params: &Params,
+    attachments: &[Vector3<f64>],
+    mut state: LoadState,
+    t0_s: f64,
+) -> LoadState {
+    let length = (params.cable_length_m + params.cable_length_error_m).max(0.1);
+    let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
+    for _ in 0..100 {
+        let mut worst = 0.0f64;
+        for (i, r_body) in attachments.iter().enumerate() {
+            let drone = flight.drone_at(i, t0_s + params.sensor_latency_s);
+            let top = drone.pos + drone.att * offset;
+            let d = top - (state.pos + state.att * r_body);
+            let over = d.norm() - length;
+            if over > 0.0 {
+                state.pos += d.normalize() * over;
+                worst = worst.max(over);
+            }
+        }
+        if worst < 1e-6 {
+            break;
+        }
+    }
+    state
+}
+
+/// Integrates the load from `state` at `t0_s` to each time in `times` (ascending), writing the
+/// predicted states into `out`.
+pub fn predict(
+    flight: &Flight,
+    params: &Params,
+    attachments: &[Vector3<f64>],
+    mut state: LoadState,
+    t0_s: f64,
+    times: &[f64],
+    out: &mut Vec<LoadState>,
+) {
+    out.clear();
+    let m_load = params.mass_kg();
+    let n = attachments.len() as f64;
+    // Half of each cable's mass rides on the load end (reduced-order cable mass).
+    let cable_mass = params.cable_linear_density_kg_m.max(0.0) * (params.cable_length_m + params.cable_length_error_m);
+    let mass = m_load + 0.5 * cable_mass * n;
+    let inertia = params.inertia();
+    let inertia_inv = inertia.try_inverse().unwrap_or_else(Matrix3::identity);
+    let length = (params.cable_length_m + params.cable_length_error_m).max(0.1);
+    let k_axial = params.cable_stiffness_n.max(1.0) / length;
+    let c_axial = 2.0 * params.cable_damping_ratio * (k_axial * mass / n).sqrt();
+    let drag_area = if params.load_drag_cd_area_m2 > 0.0 {
+        params.load_drag_cd_area_m2
+    } else if params.wind_ned_m_s.iter().any(|w| *w != 0.0) {
+        params.wind_cd_area_m2
+    } else {
+        0.0
+    };
+    let wind = Vector3::from(params.wind_ned_m_s);
+    let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
+    let w_cable = params.cable_linear_density_kg_m.max(0.0) * GRAVITY_M_S2;
+    let mut tension_prev = vec![m_load * GRAVITY_M_S2 / n; attachments.len()];
+    let dt = params.dt_s;
+    let mut t = t0_s;
+    for &target in times {
+        while t < target - 1e-9 {
+            let h = dt.min(target - t);
+            let rot = state.att;
+            let mut force = Vector3::new(0.0, 0.0, mass * GRAVITY_M_S2);
+            let mut torque = Vector3::zeros();
+            for (i, r_body) in attachments.iter().enumerate() {
+                // Logged drone states lag the truth by the latency: the truth at t is logged at t + latency.
+                let drone = flight.drone_at(i, t + params.sensor_latency_s);
+                let top = drone.pos + drone.att * offset;
+                let r_world = rot * r_body;
+                let bottom = state.pos + r_world;
+                let d = top - bottom;
+                let dist = d.norm();
+                if dist < 1e-9 {
+                    continue;
+                }
+                let u = d / dist;
+                // A heavy cable's chord is shorter than the cable by its sag (quasi-static catenary).
+                let sag = if w_cable > 0.0 {
+                    let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+                    let t_ref = tension_prev[i].max(0.2 * m_load * GRAVITY_M_S2 / n);
+                    (w_cable * horizontal).powi(2) * length / (24.0 * t_ref * t_ref)
+                } else {
+                    0.0
+                };
+                let stretch = dist - (length - sag);
+                let bottom_vel = state.vel + rot * state.omega.cross(r_body);
+                let rate = u.dot(&(drone.vel - bottom_vel));
+                let tension = if stretch > 0.0 {
+                    (k_axial * stretch + c_axial * rate).max(0.0)
+                } else {
+                    0.0
+                };
+                tension_prev[i] = tension;
+                let f = u * tension;
+                force += f;
+                torque += r_body.cross(&(rot.inverse() * f));
+            }
+            if drag_area > 0.0 {
+                let v_rel = state.vel - wind;
+                force -= v_rel * (0.5 * AIR_DENSITY_KG_M3 * drag_area * v_rel.norm());
+            }
+            let penetration = state.pos.z - flight.ground_z_m;
+            if penetration > 0.0 {
+                let normal = (GROUND_STIFFNESS_N_M * penetration + GROUND_DAMPING_N_S_M * state.vel.z).max(0.0);
+                force.z -= normal;
+                // Friction and rolling resistance: a resting load does not slide or spin.
+                force.x -= GROUND_DAMPING_N_S_M * state.vel.x;
+                force.y -= GROUND_DAMPING_N_S_M * state.vel.y;
+                torque -= state.omega * 2.0;
+            }
+            let acc = force / mass;
+            let omega_dot = inertia_inv * (torque - state.omega.cross(&(inertia * state.omega)));
+            state.vel += acc * h;
+            state.pos += state.vel * h;
+            state.omega += omega_dot * h;
+            state.att *= UnitQuaternion::from_scaled_axis(state.omega * h);
+            t += h;
+        }
+        out.push(state);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Drones hovering still on a circle of radius `r` (one drone: straight above), the load below.
+    fn hovering_flight(drones: usize, r: f64, seconds: f64, p: &Params) -> Flight {
+        let h = ((p.cable_length_m).powi(2) - (r - p.load_attach_radius_m).powi(2)).sqrt() + p.load_attach_height_m;
+        let n = (seconds * 10.0) as usize + 1;
+        let drone_pos = (0..drones)
+            .map(|i| {
+                let a = i as f64 * 2.0 * std::f64::consts::PI / drones as f64;
+                vec![Vector3::new(r * a.cos(), r * a.sin(), -h - 1.0); n]
+            })
+            .collect();
+        Flight {
+            name: "hover".into(),
+            t_s: (0..n).map(|k| k as f64 * 0.1).collect(),
+            phase: vec!["HOLD"; n],
+            load_pos: vec![Vector3::new(0.0, 0.0, -1.0); n],
+            load_att: vec![UnitQuaternion::identity(); n],
+            load_valid: vec![true; n],
+            drone_pos,
+            drone_att: vec![vec![UnitQuaternion::identity(); n]; drones],
+            ground_z_m: 0.0,
+        }
+    }
+
+    fn at_rest(pos: Vector3<f64>) -> LoadState {
+        LoadState {
+            pos,
+            vel: Vector3::zeros(),
+            att: UnitQuaternion::identity(),
+            omega: Vector3::zeros(),
+        }
+    }
+
+    #[test]
+    fn load_hangs_still_at_the_geometric_equilibrium() {
+        let p = Params::musls_rig();
+        let flight = hovering_flight(3, 1.0, 5.0, &p);
+        let att = attachment_points(&flight, &p);
+        let mut out = Vec::new();
+        predict(
+            &flight,
+            &p,
+            &att,
+            at_rest(flight.load_pos[0]),
+            0.0,
+            &[1.0, 3.0, 5.0],
+            &mut out,
+        );
+        // The static stretch under m g / 3 per cable (well under 0.1 mm) is the only departure.
+        for s in &out {
+            assert!((s.pos - flight.load_pos[0]).norm() < 1e-3, "{:?}", s.pos);
+            assert!(s.att.angle() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn small_swing_under_one_drone_has_the_pendulum_period() {
+        let mut p = Params::musls_rig();
+        p.load_attach_radius_m = 0.0;
+        p.load_attach_height_m = 0.0;
+        p.cable_damping_ratio = 0.0;
+        let flight = hovering_flight(1, 0.0, 20.0, &p);
+        let att = attachment_points(&flight, &p);
+        let times: Vec<f64> = (1..=20_000).map(|k| k as f64 * 1e-3).collect();
+        let mut out = Vec::new();
+        let start = at_rest(flight.load_pos[0] + Vector3::new(0.05, 0.0, 0.0));
+        predict(&flight, &p, &att, start, 0.0, &times, &mut out);
+        let crossings: Vec<f64> = (1..out.len())
+            .filter(|&k| out[k - 1].pos.x > 0.0 && out[k].pos.x <= 0.0)
+            .map(|k| times[k])
+            .collect();
+        assert!(crossings.len() >= 4, "{} crossings", crossings.len());
+        let period = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+        let expected = 2.0 * std::f64::consts::PI * (p.cable_length_m / GRAVITY_M_S2).sqrt();
+        assert!(
+            (period - expected).abs() / expected < 0.01,
+            "period {period} s, expected {expected} s"
+        );
+    }
+
+    #[test]
+    fn longer_cables_lower_the_load_by_the_length_change_projected_on_the_vertical() {
+        let p = Params::musls_rig();
+        let flight = hovering_flight(3, 1.0, 3.0, &p);
+        let att = attachment_points(&flight, &p);
+        let mut longer = p.clone();
+        longer.cable_length_error_m = 0.05;
+        longer.cable_damping_ratio = 1.0;
+        let mut out = Vec::new();
+        predict(
+            &flight,
+            &longer,
+            &att,
+            at_rest(flight.load_pos[0]),
+            0.0,
+            &[3.0],
+            &mut out,
+        );
+        let h0 = (p.cable_length_m.powi(2) - 0.81).sqrt();
+        let h1 = ((p.cable_length_m + 0.05).powi(2) - 0.81).sqrt();
+        let drop = out[0].pos.z - flight.load_pos[0].z;
+        assert!(
+            (drop - (h1 - h0)).abs() < 2e-3,
+            "dropped {drop} m, geometry says {}",
+            h1 - h0
+        );
+    }
+}
