@@ -9,9 +9,9 @@
 pub use slung_proto as proto;
 pub mod config;
 pub mod coordination;
+pub mod core;
 #[cfg(feature = "std")]
 pub mod daemon;
-pub mod core;
 pub mod estimator;
 pub mod formation;
 pub mod log;
