@@ -87,7 +87,8 @@ impl Formation {
         // cable's run over its rise.
         let n = f32::from(drones.max(1));
         let pull_accel_m_s2 = if config.cable_feedforward && cable_height_m > 1e-3 {
-            config.load_mass_kg * 9.806_65 / n * (horizontal_m / cable_height_m) / config.drone_mass_kg
+            config.load_mass_kg * crate::estimator::GRAVITY_M_S2 as f32 / n * (horizontal_m / cable_height_m)
+                / config.drone_mass_kg
         } else {
             0.0
         };

@@ -7,8 +7,9 @@
 
 use crate::proto::msg::FlightPhase;
 
-/// One flight phase; `code` is its `FlightPhase::PHASE_*` value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// One flight phase; `code` is its `FlightPhase::PHASE_*` value. It serialises as its
+/// [`Phase::name`] (the variant name), as reports and `summary.json` spell it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Phase {
     Setup,
@@ -21,6 +22,12 @@ pub enum Phase {
     Landing,
     Hold,
     Kill,
+}
+
+impl core::fmt::Display for Phase {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Where the drone's position setpoint comes from.
@@ -111,6 +118,15 @@ impl Phase {
             Phase::Hold => "Hold",
             Phase::Kill => "Kill",
         }
+    }
+
+    /// The phase named `name`, ignoring case, `_` and `-` (`takeoff_pre_tension`, `Hover`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        let wanted = || name.bytes().filter(|b| *b != b'_' && *b != b'-');
+        Self::ALL.into_iter().find(|p| {
+            p.name().len() == wanted().count()
+                && p.name().bytes().zip(wanted()).all(|(a, b)| a.eq_ignore_ascii_case(&b))
+        })
     }
 
     /// Entering this phase changes the cables' state, so every peer must be ready.
@@ -320,6 +336,13 @@ mod tests {
         }
         assert_eq!(Phase::from_code(10), None);
         assert_eq!(Phase::TakeoffPreTension.name(), "TakeoffPreTension");
+        for p in Phase::ALL {
+            assert_eq!(Phase::from_name(p.name()), Some(p));
+        }
+        assert_eq!(Phase::from_name("takeoff_pre_tension"), Some(Phase::TakeoffPreTension));
+        assert_eq!(Phase::from_name("HOVER"), Some(Phase::Hover));
+        assert_eq!(Phase::from_name("Hov"), None);
+        assert_eq!(Phase::from_name("Hovering"), None);
     }
 
     #[test]

@@ -209,9 +209,7 @@ pub struct EstimatorTuning {
     pub gate_chi2: f64,
     /// Without an accepted observation for this long the estimate is invalid.
     pub max_coast_s: f64,
-    /// Load mass for the cable model.
-    pub load_mass_kg: f64,
-    /// Principal moments of inertia of the load (FRD axes).
+    /// Principal moments of inertia of the load (FRD axes); its mass is `core.formation.load_mass_kg`.
     pub load_inertia_kg_m2: [f64; 3],
     /// Height of the marker's centre above the load's centre.
     pub marker_height_m: f64,
@@ -234,9 +232,10 @@ impl Default for EstimatorTuning {
             publish_rate_hz: 10.0,
             gate_chi2: 22.46,
             max_coast_s: 1.0,
-            load_mass_kg: 0.5,
-            load_inertia_kg_m2: [0.004, 0.004, 0.006],
-            marker_height_m: 0.05,
+            // The thesis load (the formation's default mass): a solid 1.62 kg box of
+            // 0.3 x 0.3 x 0.2 m with the marker on its top face.
+            load_inertia_kg_m2: [0.017_55, 0.017_55, 0.0243],
+            marker_height_m: 0.1,
             pixel_sigma_px: 1.0,
             drone_pos_sigma_m: 0.05,
             drone_att_sigma_rad: 0.03,
@@ -408,7 +407,6 @@ impl DaemonConfig {
             ("estimator.publish_rate_hz", e.publish_rate_hz),
             ("estimator.gate_chi2", e.gate_chi2),
             ("estimator.max_coast_s", e.max_coast_s),
-            ("estimator.load_mass_kg", e.load_mass_kg),
             (
                 "estimator.load_inertia_kg_m2",
                 e.load_inertia_kg_m2.iter().copied().fold(f64::INFINITY, f64::min),

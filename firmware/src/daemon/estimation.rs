@@ -286,7 +286,7 @@ fn estimator_config(
         drones,
         MarkerMount::on_top(marker_side_m, tuning.marker_height_m),
         LoadModel {
-            mass_kg: tuning.load_mass_kg,
+            mass_kg: f64::from(f.load_mass_kg),
             inertia_kg_m2: Matrix3::from_diagonal(&Vector3::from(tuning.load_inertia_kg_m2)),
             attach_frd_m: attach,
             cable_length_m: [f64::from(f.cable_length_m); MAX_DRONES],

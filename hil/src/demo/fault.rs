@@ -12,7 +12,7 @@ use std::str::FromStr;
 
 use serde::Serialize;
 
-use super::phases::PhaseName;
+use slung_firmware::Phase;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -27,7 +27,7 @@ pub enum FaultKind {
 pub struct Fault {
     pub kind: FaultKind,
     pub drone: u8,
-    pub after_phase: PhaseName,
+    pub after_phase: Phase,
     pub delay_s: f64,
     /// How long a link cut or an RC override lasts (0 for a kill).
     pub duration_s: f64,
@@ -85,9 +85,7 @@ impl FromStr for Fault {
             None => (rest, None),
         };
         let (phase, delay) = when.split_once('+').unwrap_or((when, "0"));
-        let after_phase = phase
-            .parse::<PhaseName>()
-            .map_err(|_| err(&format!("unknown phase `{phase}`")))?;
+        let after_phase = Phase::from_name(phase).ok_or_else(|| err(&format!("unknown phase `{phase}`")))?;
         let delay_s = seconds(delay).ok_or_else(|| err(&format!("delay `{delay}` is not seconds")))?;
         let duration_s = match (kind, duration) {
             (FaultKind::KillDaemon, None) => 0.0,
@@ -114,12 +112,12 @@ mod tests {
         let k: Fault = "kill-daemon:2@mission+5s".parse().unwrap();
         assert_eq!(
             (k.kind, k.drone, k.after_phase, k.delay_s, k.duration_s),
-            (FaultKind::KillDaemon, 2, PhaseName::Mission, 5.0, 0.0)
+            (FaultKind::KillDaemon, 2, Phase::Mission, 5.0, 0.0)
         );
         let c: Fault = "cut-link:1@hover+3s:2s".parse().unwrap();
         assert_eq!(
             (c.kind, c.after_phase, c.duration_s),
-            (FaultKind::CutLink, PhaseName::Hover, 2.0)
+            (FaultKind::CutLink, Phase::Hover, 2.0)
         );
         let r: Fault = "rc:3@Mission+4.5:3s".parse().unwrap();
         assert_eq!((r.kind, r.drone, r.delay_s), (FaultKind::Rc, 3, 4.5));

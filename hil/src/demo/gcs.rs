@@ -8,7 +8,7 @@
 
 use slung_proto::msg::GroundCommand;
 
-use super::phases::PhaseName;
+use slung_firmware::Phase;
 
 /// Repeat period of an unanswered command.
 const REPEAT_S: f64 = 1.0;
@@ -27,7 +27,7 @@ pub struct Operator {
 /// What the operator sees of one drone.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DroneView {
-    pub phase: Option<PhaseName>,
+    pub phase: Option<Phase>,
     /// Heard from (PeerStatus) within the last second.
     pub alive: bool,
 }
@@ -44,29 +44,29 @@ impl Operator {
 
     /// The command to publish now (to all drones), if any.
     pub fn poll(&mut self, t_s: f64, drones: &[DroneView]) -> Option<u8> {
-        let live: Vec<PhaseName> = drones.iter().filter(|d| d.alive).filter_map(|d| d.phase).collect();
+        let live: Vec<Phase> = drones.iter().filter(|d| d.alive).filter_map(|d| d.phase).collect();
         let everyone_heard = drones.iter().all(|d| d.alive && d.phase.is_some());
-        let all = |p: PhaseName| !live.is_empty() && live.iter().all(|q| *q == p);
-        let any = |p: PhaseName| live.contains(&p);
-        if live.iter().any(|p| *p != PhaseName::Setup) {
+        let all = |p: Phase| !live.is_empty() && live.iter().all(|q| *q == p);
+        let any = |p: Phase| live.contains(&p);
+        if live.iter().any(|p| *p != Phase::Setup) {
             self.started = true;
         }
-        if any(PhaseName::Mission) {
+        if any(Phase::Mission) {
             self.mission_begun = true;
         }
-        if any(PhaseName::Lowering) || any(PhaseName::Landing) {
+        if any(Phase::Lowering) || any(Phase::Landing) {
             self.landing = true;
         }
-        if any(PhaseName::Hold) {
+        if any(Phase::Hold) {
             self.hold_since_s.get_or_insert(t_s);
         } else {
             self.hold_since_s = None;
         }
-        let want = if !self.started && everyone_heard && all(PhaseName::Setup) {
+        let want = if !self.started && everyone_heard && all(Phase::Setup) {
             Some(GroundCommand::COMMAND_START)
-        } else if everyone_heard && !self.mission_begun && all(PhaseName::Hover) {
+        } else if everyone_heard && !self.mission_begun && all(Phase::Hover) {
             Some(GroundCommand::COMMAND_MISSION)
-        } else if everyone_heard && self.mission_begun && !self.landing && all(PhaseName::Hover) {
+        } else if everyone_heard && self.mission_begun && !self.landing && all(Phase::Hover) {
             Some(GroundCommand::COMMAND_LAND)
         } else if everyone_heard && self.hold_since_s.is_some_and(|t0| t_s - t0 >= HOLD_SETTLE_S) {
             Some(GroundCommand::COMMAND_RESUME)
@@ -87,9 +87,9 @@ impl Operator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use PhaseName::*;
+    use Phase::*;
 
-    fn view(phases: &[PhaseName]) -> Vec<DroneView> {
+    fn view(phases: &[Phase]) -> Vec<DroneView> {
         phases
             .iter()
             .map(|p| DroneView {

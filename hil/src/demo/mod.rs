@@ -15,7 +15,6 @@
 pub mod daemons;
 pub mod fault;
 pub mod gcs;
-pub mod phases;
 pub mod plots;
 pub mod progress;
 pub mod record;
@@ -26,6 +25,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use slung_firmware::Phase;
 use slung_firmware::daemon::{Bus, BusConfig, Received};
 use slung_host_sim::px4::{CameraFeed, Fleet, Link, PtyLink, RcSwitch};
 use slung_host_sim::serve::{RealtimeSim, SimRequest};
@@ -37,7 +37,6 @@ use tokio::sync::mpsc;
 use daemons::Daemon;
 use fault::{Fault, FaultKind};
 use gcs::{DroneView, Operator};
-use phases::PhaseName;
 use record::Recorder;
 use setup::{Endpoints, Plan};
 
@@ -350,7 +349,7 @@ fn finished(rec: &Recorder, operator: &Operator, daemons: &mut [Daemon]) -> bool
             .find(|t| t.vehicle == d.drone)
             .is_some_and(|t| !t.armed && t.landed);
         let phase = rec.phase(d.drone);
-        if !down || !matches!(phase, Some(PhaseName::Setup) | Some(PhaseName::Kill)) {
+        if !down || !matches!(phase, Some(Phase::Setup) | Some(Phase::Kill)) {
             return false;
         }
     }

@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 use super::Flight;
-use super::phases::PhaseName;
+use slung_firmware::Phase;
 
 const SIZE: (u32, u32) = (1000, 700);
 const FONT: &str = "sans-serif";
@@ -75,18 +75,18 @@ fn palette(k: usize) -> RGBColor {
     C[k % C.len()]
 }
 
-fn phase_color(p: PhaseName) -> RGBColor {
+fn phase_color(p: Phase) -> RGBColor {
     match p {
-        PhaseName::Setup => RGBColor(200, 200, 200),
-        PhaseName::Arming => RGBColor(255, 221, 87),
-        PhaseName::TakeoffPreTension => RGBColor(255, 170, 60),
-        PhaseName::Tensioning => RGBColor(240, 120, 40),
-        PhaseName::Hover => RGBColor(90, 170, 230),
-        PhaseName::Mission => RGBColor(40, 160, 80),
-        PhaseName::Lowering => RGBColor(150, 110, 200),
-        PhaseName::Landing => RGBColor(120, 120, 120),
-        PhaseName::Hold => RGBColor(220, 40, 40),
-        PhaseName::Kill => RGBColor(0, 0, 0),
+        Phase::Setup => RGBColor(200, 200, 200),
+        Phase::Arming => RGBColor(255, 221, 87),
+        Phase::TakeoffPreTension => RGBColor(255, 170, 60),
+        Phase::Tensioning => RGBColor(240, 120, 40),
+        Phase::Hover => RGBColor(90, 170, 230),
+        Phase::Mission => RGBColor(40, 160, 80),
+        Phase::Lowering => RGBColor(150, 110, 200),
+        Phase::Landing => RGBColor(120, 120, 120),
+        Phase::Hold => RGBColor(220, 40, 40),
+        Phase::Kill => RGBColor(0, 0, 0),
     }
 }
 
@@ -279,7 +279,7 @@ fn phases(f: &Flight, path: &Path) -> anyhow::Result<()> {
                 .map_err(err("segment"))?;
         }
     }
-    for (j, p) in PhaseName::ALL.iter().enumerate() {
+    for (j, p) in Phase::ALL.iter().enumerate() {
         let y = 20 + 22 * j as i32;
         legend_area
             .draw(&Rectangle::new([(5, y), (25, y + 15)], phase_color(*p).filled()))

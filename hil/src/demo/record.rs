@@ -6,13 +6,31 @@
 use slung_host_sim::px4::Truth;
 use slung_proto::msg::LoadPoseEstimate;
 
-use super::phases::PhaseName;
+use slung_firmware::Phase;
+
+/// The phases of a whole mission, in the order they are flown.
+pub const MISSION_ORDER: [Phase; 8] = [
+    Phase::Setup,
+    Phase::Arming,
+    Phase::TakeoffPreTension,
+    Phase::Tensioning,
+    Phase::Hover,
+    Phase::Mission,
+    Phase::Lowering,
+    Phase::Landing,
+];
+
+/// The phases the formation error is scored over: the load hangs and the formation is settled
+/// (Tensioning, while the cables take the load, is not scored).
+pub fn scored(phase: Phase) -> bool {
+    matches!(phase, Phase::Hover | Phase::Mission | Phase::Lowering)
+}
 
 /// One phase change of one drone.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PhaseEntry {
     pub t_s: f64,
-    pub phase: PhaseName,
+    pub phase: Phase,
 }
 
 /// A drone's published setpoint (world NED; the demo's local origin is the world origin).
@@ -28,7 +46,7 @@ pub struct EstimateSample {
     pub t_s: f64,
     pub drone: u8,
     pub source: u8,
-    pub phase: Option<PhaseName>,
+    pub phase: Option<Phase>,
     pub estimate_ned_m: [f64; 3],
     pub truth_ned_m: [f64; 3],
     pub position_error_m: f64,
@@ -40,7 +58,7 @@ pub struct EstimateSample {
 pub struct FormationSample {
     pub t_s: f64,
     pub drone: u8,
-    pub phase: PhaseName,
+    pub phase: Phase,
     pub error_m: f64,
 }
 
@@ -105,13 +123,13 @@ impl Recorder {
     }
 
     /// The drone's phase now (the last reported).
-    pub fn phase(&self, drone: u8) -> Option<PhaseName> {
+    pub fn phase(&self, drone: u8) -> Option<Phase> {
         self.index(drone).and_then(|i| self.phases[i].last()).map(|e| e.phase)
     }
 
     /// A phase report (from FlightPhase or PeerStatus); only changes are kept.
     pub fn phase_report(&mut self, t_s: f64, drone: u8, code: u8) {
-        let (Some(i), Some(phase)) = (self.index(drone), PhaseName::from_code(code)) else {
+        let (Some(i), Some(phase)) = (self.index(drone), Phase::from_code(code)) else {
             return;
         };
         if self.phases[i].last().map(|e| e.phase) != Some(phase) {
@@ -150,7 +168,7 @@ impl Recorder {
             let (Some(phase), Some(sp)) = (self.phase(d.vehicle), self.setpoints[i].last()) else {
                 continue;
             };
-            if phase.lifted() && t_s - sp.t_s <= SETPOINT_FRESH_S {
+            if scored(phase) && t_s - sp.t_s <= SETPOINT_FRESH_S {
                 self.formation.push(FormationSample {
                     t_s,
                     drone: d.vehicle,
@@ -207,7 +225,7 @@ impl Recorder {
     }
 
     /// RMS formation error over the lifted phases (optionally one phase only).
-    pub fn formation_rms_m(&self, phase: Option<PhaseName>) -> Option<f64> {
+    pub fn formation_rms_m(&self, phase: Option<Phase>) -> Option<f64> {
         rms(self
             .formation
             .iter()
@@ -217,11 +235,7 @@ impl Recorder {
 
     /// RMS estimate errors (m, deg) over the lifted phases.
     pub fn estimate_rms(&self) -> (Option<f64>, Option<f64>, usize) {
-        let lifted: Vec<&EstimateSample> = self
-            .estimates
-            .iter()
-            .filter(|s| s.phase.is_some_and(PhaseName::lifted))
-            .collect();
+        let lifted: Vec<&EstimateSample> = self.estimates.iter().filter(|s| s.phase.is_some_and(scored)).collect();
         (
             rms(lifted.iter().map(|s| s.position_error_m)),
             rms(lifted.iter().map(|s| s.attitude_error_deg)),
@@ -230,8 +244,8 @@ impl Recorder {
     }
 
     /// Each phase in the order some drone first reached it.
-    pub fn phases_in_order(&self) -> Vec<(PhaseName, f64)> {
-        let mut all: Vec<(PhaseName, f64)> = Vec::new();
+    pub fn phases_in_order(&self) -> Vec<(Phase, f64)> {
+        let mut all: Vec<(Phase, f64)> = Vec::new();
         for entries in &self.phases {
             for e in entries {
                 match all.iter_mut().find(|(p, _)| *p == e.phase) {
@@ -245,7 +259,7 @@ impl Recorder {
     }
 
     /// When some drone first reached `phase`.
-    pub fn first_reached(&self, phase: PhaseName) -> Option<f64> {
+    pub fn first_reached(&self, phase: Phase) -> Option<f64> {
         self.phases
             .iter()
             .flatten()
@@ -255,7 +269,7 @@ impl Recorder {
     }
 
     /// Whether drone `drone` went through `expected` in that order (other phases may come between).
-    pub fn reached_in_order(&self, drone: u8, expected: &[PhaseName]) -> bool {
+    pub fn reached_in_order(&self, drone: u8, expected: &[Phase]) -> bool {
         let Some(i) = self.index(drone) else { return false };
         let mut want = expected.iter().peekable();
         for e in &self.phases[i] {
@@ -281,7 +295,7 @@ impl Recorder {
     /// Laps the load flew around the circle's centre (radius `radius_m` towards -x of the load's
     /// position when the Mission began), counted while it was at least half the radius away.
     pub fn circle_laps(&self, radius_m: f64) -> f64 {
-        let Some(t_mission) = self.first_reached(PhaseName::Mission) else {
+        let Some(t_mission) = self.first_reached(Phase::Mission) else {
             return 0.0;
         };
         let k = self.truth.partition_point(|(t, _)| *t < t_mission);
@@ -396,19 +410,14 @@ mod tests {
             r.phase_report(t, 1, code);
         }
         r.phase_report(0.5, 2, 0);
-        let order: Vec<PhaseName> = r.phases_in_order().into_iter().map(|(p, _)| p).collect();
+        let order: Vec<Phase> = r.phases_in_order().into_iter().map(|(p, _)| p).collect();
         assert_eq!(
             order,
-            [
-                PhaseName::Setup,
-                PhaseName::Arming,
-                PhaseName::TakeoffPreTension,
-                PhaseName::Hold
-            ]
+            [Phase::Setup, Phase::Arming, Phase::TakeoffPreTension, Phase::Hold]
         );
-        assert!(r.reached_in_order(1, &[PhaseName::Setup, PhaseName::Hold, PhaseName::TakeoffPreTension]));
-        assert!(!r.reached_in_order(1, &[PhaseName::Hold, PhaseName::Arming]));
-        assert!(!r.reached_in_order(2, &[PhaseName::Setup, PhaseName::Arming]));
+        assert!(r.reached_in_order(1, &[Phase::Setup, Phase::Hold, Phase::TakeoffPreTension]));
+        assert!(!r.reached_in_order(1, &[Phase::Hold, Phase::Arming]));
+        assert!(!r.reached_in_order(2, &[Phase::Setup, Phase::Arming]));
     }
 
     #[test]

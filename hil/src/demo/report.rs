@@ -6,9 +6,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::phases::PhaseName;
-use super::record::{PhaseEntry, rms};
+use super::record::{self, PhaseEntry, rms};
 use super::{FaultRecord, Flight};
+use slung_firmware::Phase;
 
 /// The load counts as set down within this of its starting height.
 const SET_DOWN_TOLERANCE_M: f64 = 0.05;
@@ -41,7 +41,7 @@ pub struct DroneSummary {
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub completed: bool,
-    pub phases: Vec<PhaseName>,
+    pub phases: Vec<Phase>,
     pub duration_s: f64,
     pub formation_rms_m: Option<f64>,
     pub load_estimate_rms_m: Option<f64>,
@@ -50,8 +50,8 @@ pub struct Summary {
     /// Why the mission did not complete, empty if it did.
     pub failures: Vec<String>,
     pub drones: u8,
-    pub phase_first_reached_s: BTreeMap<PhaseName, f64>,
-    pub formation_rms_by_phase_m: BTreeMap<PhaseName, f64>,
+    pub phase_first_reached_s: BTreeMap<Phase, f64>,
+    pub formation_rms_by_phase_m: BTreeMap<Phase, f64>,
     pub max_load_lift_m: f64,
     pub max_load_height_m: f64,
     pub circle_laps: f64,
@@ -99,14 +99,14 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
             DroneSummary {
                 drone: d,
                 phases: rec.phases[usize::from(d - 1)].clone(),
-                all_phases_in_order: rec.reached_in_order(d, &PhaseName::MISSION),
+                all_phases_in_order: rec.reached_in_order(d, &record::MISSION_ORDER),
                 landed: t.is_some_and(|t| t.landed),
                 disarmed: t.is_some_and(|t| !t.armed),
                 formation_rms_m: rms(rec.formation.iter().filter(|s| s.drone == d).map(|s| s.error_m)),
                 load_estimate_rms_m: rms(rec
                     .estimates
                     .iter()
-                    .filter(|s| s.drone == d && s.phase.is_some_and(PhaseName::lifted))
+                    .filter(|s| s.drone == d && s.phase.is_some_and(record::scored))
                     .map(|s| s.position_error_m)),
             }
         })
@@ -147,7 +147,7 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
         .fold(f64::NEG_INFINITY, f64::max);
     let (est_m, est_deg, est_n) = rec.estimate_rms();
     let mut by_phase = BTreeMap::new();
-    for p in PhaseName::ALL.into_iter().filter(|p| p.lifted()) {
+    for p in Phase::ALL.into_iter().filter(|p| record::scored(*p)) {
         if let Some(v) = rec.formation_rms_m(Some(p)) {
             by_phase.insert(p, round(v, 4));
         }

@@ -159,7 +159,7 @@ pub fn daemon_toml(
         "# slung-hil demo: drone {drone} of {n}\n\
          [core]\ndrone_id = {drone}\ndrones = {n}\n\n\
          [core.formation]\nradius_m = {r:?}\ncable_length_m = {l:?}\nattach_radius_m = {ra:?}\nload_attach_z_m = {az:?}\n\
-         drone_attach_z_m = {dz:?}\n\n\
+         drone_attach_z_m = {dz:?}\nload_mass_kg = {mass:?}\ndrone_mass_kg = {drone_mass:?}\n\n\
          [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [0.0, 0.0]\n\
          load_start_yaw_rad = 0.0\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
          [core.trajectory]\nkind = \"circle\"\nradius_m = {cr:?}\nspeed_m_s = {cv:?}\nduration_s = {cd:?}\n\n\
@@ -169,7 +169,7 @@ pub fn daemon_toml(
          key_prefix = \"slung\"\n\n\
          [camera]\nlisten = \"udp:127.0.0.1:{cport}\"\nfx_px = {fx:?}\nfy_px = {fy:?}\ncx_px = {cx:?}\ncy_px = {cy:?}\n\
          width_px = {w:?}\nheight_px = {h:?}\ntilt_deg = {tilt:?}\nposition_frd_m = {cpos}\nmarker_size_m = {ms:?}\n\n\
-         [estimator]\nload_mass_kg = {mass:?}\n\n\
+         [estimator]\nload_inertia_kg_m2 = {inertia}\nmarker_height_m = {marker_h:?}\n\n\
          [log]\ndir = {log:?}\nsync_interval_s = 1.0\n\n\
          [logging]\ntarget = \"stderr\"\nfilter = \"info\"\n\n\
          [shutdown]\nairborne = \"land\"\ntimeout_s = 30.0\n",
@@ -199,7 +199,11 @@ pub fn daemon_toml(
         tilt = cam.tilt_deg,
         cpos = toml_f64s(&cam.position_frd_m),
         ms = load.marker_side_m,
-        mass = load.mass_kg,
+        mass = load.mass_kg as f32,
+        drone_mass = world.drone.mass_kg as f32,
+        inertia = toml_f64s(&load.inertia_kg_m2),
+        // The world's marker lies on the load's top face.
+        marker_h = load.size_m[2] / 2.0,
         log = log_dir.display().to_string(),
     );
     s
@@ -266,6 +270,25 @@ mod tests {
             );
             assert_eq!((c.tilt_deg, c.position_frd_m), (cam.tilt_deg, cam.position_frd_m));
             assert_eq!(c.marker_size_m, world.load.marker_side_m);
+        }
+    }
+
+    #[test]
+    fn daemon_load_model_is_the_worlds_load() {
+        let (_, world, daemons) = configs();
+        let marker = world.load.marker_corners_frd();
+        for d in &daemons {
+            assert_eq!(
+                f64::from(d.core.formation.load_mass_kg),
+                f64::from(world.load.mass_kg as f32)
+            );
+            assert_eq!(
+                f64::from(d.core.formation.drone_mass_kg),
+                f64::from(world.drone.mass_kg as f32)
+            );
+            assert_eq!(d.estimator.load_inertia_kg_m2, world.load.inertia_kg_m2);
+            // FRD: the marker's plane sits marker_height_m above the load's centre.
+            assert!(marker.iter().all(|c| (c.z + d.estimator.marker_height_m).abs() < 1e-12));
         }
     }
 

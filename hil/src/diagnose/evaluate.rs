@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::flight::Flight;
-use super::model::{LoadState, Params, attachment_points, consistent_start, predict};
+use super::model::{Params, attachment_points, predict, restart_state};
 
 /// How the replay restarts: every `window_s` from the logged state, scoring the samples inside.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,14 +141,7 @@ pub fn residuals(flights: &[Flight], params: &Params, replay: &Replay) -> Residu
                     indices.push(k);
                 }
             }
-            let (vel, omega) = flight.load_rates_at(k0);
-            let start = LoadState {
-                pos: flight.load_pos[k0],
-                vel,
-                att: flight.load_att[k0],
-                omega,
-            };
-            let start = consistent_start(flight, params, &attachments, start, t0);
+            let start = restart_state(flight, params, &attachments, k0);
             predict(flight, params, &attachments, start, t0, &times, &mut out);
             for (state, &k) in out.iter().zip(&indices) {
                 let err = flight.load_att[k].inverse() * state.att;

@@ -224,10 +224,12 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
     let mut final_values = serde_json::Map::new();
     for round in 0..MAX_SELECTED {
         let mut best: Option<(Candidate, f64)> = None;
+        let current_costs = current_holdout.window_costs();
+        let current_gap = current_holdout.gap().load_pos_rms_m;
         for effect in EFFECTS.iter().filter(|e| !selected.contains(&e.name)) {
             progress(&format!("round {}: fitting {}", round + 1, effect.name));
             let cand = fit_effect(effect, &current, &train, &holdout, &replay);
-            let t = paired_t(&current_holdout.window_costs(), &cand.holdout.window_costs());
+            let t = paired_t(&current_costs, &cand.holdout.window_costs());
             if round == 0 {
                 let gap = cand.holdout.gap();
                 effects_report.push(EffectReport {
@@ -246,7 +248,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                     }),
                 });
             }
-            let gain = current_holdout.gap().load_pos_rms_m - cand.holdout.gap().load_pos_rms_m;
+            let gain = current_gap - cand.holdout.gap().load_pos_rms_m;
             let significant =
                 cand.identifiable && t > T_CRITICAL && gain > MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m;
             if round == 0

@@ -6,10 +6,10 @@
 //! cables, no drag, no wind, ideal sensors.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use slung_firmware::estimator::GRAVITY_M_S2;
 
 use super::flight::Flight;
 
-const GRAVITY_M_S2: f64 = 9.806_65;
 const AIR_DENSITY_KG_M3: f64 = 1.225;
 /// Kevlar: stiff enough to act as a constraint, soft enough for a 1 ms explicit step.
 pub const NOMINAL_STIFFNESS_N: f64 = 1.0e5;
@@ -123,16 +123,19 @@ pub fn attachment_points(flight: &Flight, params: &Params) -> Vec<Vector3<f64>> 
         .collect()
 }
 
-/// The logged state made consistent with the model: the load moved (attitude kept) to the nearest
-/// position where no cable is longer than the model allows, by cyclic projection onto each cable's
-/// reach. Without it a model with shorter cables than the rig starts with its cables overstretched.
-pub fn consistent_start(
-    flight: &Flight,
-    params: &Params,
-    attachments: &[Vector3<f64>],
-    mut state: LoadState,
-    t0_s: f64,
-) -> LoadState {
+/// The model's state at a restart: the load as logged at sample `k` (velocities by central
+/// differences), moved (attitude kept) to the nearest position where no cable is longer than the
+/// model allows, by cyclic projection onto each cable's reach. Without the projection a model with
+/// shorter cables than the rig starts with its cables overstretched.
+pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f64>], k: usize) -> LoadState {
+    let (vel, omega) = flight.load_rates_at(k);
+    let mut state = LoadState {
+        pos: flight.load_pos[k],
+        vel,
+        att: flight.load_att[k],
+        omega,
+    };
+    let t0_s = flight.t_s[k];
     let length = (params.cable_length_m + params.cable_length_error_m).max(0.1);
     let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
     for _ in 0..100 {

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::flight::Flight;
-use super::model::{LoadState, Params, attachment_points, consistent_start, predict};
+use super::model::{Params, attachment_points, predict, restart_state};
 
 /// The stage compared: the one every musls log holds.
 const STAGE: &str = "LINEAR_SHM";
@@ -48,18 +48,11 @@ fn relative_at(flight: &Flight, first: usize, last: usize, dt: f64) -> Option<Ve
 }
 
 fn open_loop_rms(real: &Flight, params: &Params, first: usize, last: usize) -> f64 {
-    let (vel, omega) = real.load_rates_at(first);
-    let start = LoadState {
-        pos: real.load_pos[first],
-        vel,
-        att: real.load_att[first],
-        omega,
-    };
     let idx: Vec<usize> = (first + 1..=last).filter(|&k| real.load_valid[k]).collect();
     let times: Vec<f64> = idx.iter().map(|&k| real.t_s[k]).collect();
     let mut out = Vec::new();
     let attachments = attachment_points(real, params);
-    let start = consistent_start(real, params, &attachments, start, real.t_s[first]);
+    let start = restart_state(real, params, &attachments, first);
     predict(real, params, &attachments, start, real.t_s[first], &times, &mut out);
     let sum: f64 = out
         .iter()
