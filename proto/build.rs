@@ -510,6 +510,15 @@ fn emit_any(out: &mut String, specs: &[MessageSpec]) {
     emit_dispatch(
         out,
         specs,
+        "Decodes a payload of the named type behind a CDR little-endian encapsulation header (DDS, ROS 2, Zenoh).",
+        "pub fn decode_cdr_encapsulated(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError>",
+        "type_name",
+        |t, _| format!("{t:?} => <{t} as crate::wire::Message>::decode_cdr_encapsulated(buf).map(Self::{t}),"),
+        Some(unknown),
+    );
+    emit_dispatch(
+        out,
+        specs,
         "Decodes a packed ULog data record of the named type.",
         "pub fn decode_ulog(type_name: &str, buf: &[u8]) -> Result<Self, crate::wire::WireError>",
         "type_name",

@@ -365,6 +365,12 @@ impl CoreConfig {
             });
         }
         positive("offboard.ack_timeout_s", o.ack_timeout_s)?;
+        if o.source_component > 255 {
+            return Err(ConfigError {
+                key: "offboard.source_component",
+                problem: "must be a MAVLink component id, 0..=255",
+            });
+        }
         if o.max_attempts == 0 {
             return Err(ConfigError {
                 key: "offboard.max_attempts",
@@ -491,6 +497,9 @@ mod tests {
         let mut c = CoreConfig::default();
         c.offboard.setpoint_rate_hz = 5.0;
         assert_eq!(c.validate().map_err(|e| e.key), Err("offboard.setpoint_rate_hz"));
+        let mut c = CoreConfig::default();
+        c.offboard.source_component = 256;
+        assert_eq!(c.validate().map_err(|e| e.key), Err("offboard.source_component"));
         let c = CoreConfig {
             drone_id: 4,
             ..CoreConfig::default()

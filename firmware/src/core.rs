@@ -15,9 +15,9 @@ use crate::log::Event;
 use crate::offboard::Session;
 use crate::phase::{Guards, Phase, PhaseMachine, SetpointSource, Transition};
 use crate::proto::msg::{
-    BatteryStatus, FlightPhase, FormationReference, LoadPoseEstimate, OffboardControlMode, PeerStatus,
-    TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck, VehicleLandDetected, VehicleLocalPosition,
-    VehicleOdometry, VehicleStatus,
+    BatteryStatus, FlightPhase, FormationReference, GroundCommand as GroundCommandMsg, LoadPoseEstimate,
+    OffboardControlMode, PeerStatus, TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck,
+    VehicleLandDetected, VehicleLocalPosition, VehicleOdometry, VehicleStatus,
 };
 use crate::safety::{Alarms, Safety};
 use crate::trajectory::Trajectory;
@@ -48,6 +48,35 @@ pub enum GroundCommand {
     /// Leave Hold for the interrupted phase.
     Resume,
     Kill,
+}
+
+impl GroundCommand {
+    pub const ALL: [GroundCommand; 7] = [
+        GroundCommand::Start,
+        GroundCommand::Mission,
+        GroundCommand::StopMission,
+        GroundCommand::Land,
+        GroundCommand::Hold,
+        GroundCommand::Resume,
+        GroundCommand::Kill,
+    ];
+
+    /// The `GroundCommand::COMMAND_*` code of the proto message that carries it.
+    pub fn code(self) -> u8 {
+        match self {
+            GroundCommand::Start => GroundCommandMsg::COMMAND_START,
+            GroundCommand::Mission => GroundCommandMsg::COMMAND_MISSION,
+            GroundCommand::StopMission => GroundCommandMsg::COMMAND_STOP_MISSION,
+            GroundCommand::Land => GroundCommandMsg::COMMAND_LAND,
+            GroundCommand::Hold => GroundCommandMsg::COMMAND_HOLD,
+            GroundCommand::Resume => GroundCommandMsg::COMMAND_RESUME,
+            GroundCommand::Kill => GroundCommandMsg::COMMAND_KILL,
+        }
+    }
+
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.code() == code)
+    }
 }
 
 /// Everything that arrived since the last step; `None` or empty where nothing did.
@@ -236,6 +265,11 @@ impl Core {
 
     pub fn session(&self) -> &Session {
         &self.session
+    }
+
+    /// Armed and not landed, as the autopilot last reported (what a shutdown policy asks).
+    pub fn airborne(&self) -> bool {
+        self.session.armed() && !self.landed
     }
 
     pub fn peers(&self) -> &Peers {
@@ -827,4 +861,23 @@ pub fn drive_status_led<P: OutputPin>(led: &mut P, phase: Phase, now_us: u64) {
     } else {
         led.set_low()
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ground_command_codes_round_trip_and_cover_the_message() {
+        for c in GroundCommand::ALL {
+            assert_eq!(GroundCommand::from_code(c.code()), Some(c));
+        }
+        // Codes are distinct and fill 1..=7, so no proto command goes unmapped.
+        let mut codes = GroundCommand::ALL.map(GroundCommand::code);
+        codes.sort_unstable();
+        assert_eq!(codes, [1, 2, 3, 4, 5, 6, 7]);
+        assert_eq!(GroundCommand::Land.code(), GroundCommandMsg::COMMAND_LAND);
+        assert_eq!(GroundCommand::from_code(0), None);
+        assert_eq!(GroundCommand::from_code(8), None);
+    }
 }

@@ -35,8 +35,10 @@ pub struct Safety {
     peer_lost_since_us: Option<u64>,
 }
 
+/// Only the filter's own estimate counts: an estimator that publishes its quasi-static fallback
+/// (or nothing) has no valid estimate, and the core's fallback and failsafe take over.
 fn estimate_usable(e: &LoadPoseEstimate) -> bool {
-    e.source != LoadPoseEstimate::SOURCE_NONE && e.position.iter().chain(&e.q).all(|v| v.is_finite())
+    e.source == LoadPoseEstimate::SOURCE_FILTER && e.position.iter().chain(&e.q).all(|v| v.is_finite())
 }
 
 impl Safety {
@@ -182,6 +184,14 @@ mod tests {
             &LoadPoseEstimate {
                 position: [f32::NAN; 3],
                 ..estimate(2.0)
+            },
+        );
+        // Nor is an estimator's own quasi-static fallback.
+        s.handle_estimate(
+            300_000,
+            &LoadPoseEstimate {
+                source: LoadPoseEstimate::SOURCE_QUASI_STATIC,
+                ..estimate(3.0)
             },
         );
         assert!(s.poll(600_200, true, false, false, &mut out).estimator_fallback);

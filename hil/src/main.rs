@@ -112,14 +112,7 @@ fn daemon(config: &std::path::Path) -> ExitCode {
         eprintln!("slung-hil daemon: the demo that started this daemon is gone");
         return ExitCode::FAILURE;
     }
-    let cfg = match slung_firmware::daemon::DaemonConfig::from_file(config) {
-        Ok(cfg) => cfg,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match slung_firmware::daemon::run(cfg) {
+    match slung_firmware::daemon::run_file(config) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("slung-hil daemon: {e:#}");

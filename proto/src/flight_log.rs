@@ -139,6 +139,11 @@ impl<S: ByteSink> FlightLog<S> {
         self.writer.into_inner()
     }
 
+    /// The sink, e.g. to drain a buffer into a file between messages.
+    pub fn sink_mut(&mut self) -> &mut S {
+        self.writer.sink_mut()
+    }
+
     fn subscribe(&mut self, topic: &'static str, multi_id: u8) -> Result<u16, FlightLogError<S::Error>> {
         if let Some(index) = self
             .subscriptions

@@ -40,14 +40,7 @@ fn main() -> ExitCode {
         // clap enforces --config or --check-config.
         return ExitCode::from(2);
     };
-    let config = match DaemonConfig::from_file(&path) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    match daemon::run(config) {
+    match daemon::run_file(&path) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("slungd: {e:#}");

@@ -120,29 +120,41 @@ impl Autopilot {
     }
 }
 
+/// The autopilot's clock as last seen in its timestamped telemetry, carried forward by our own
+/// clock: stamps for messages that have no time of their own, and the age of camera captures.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct AutopilotClock(Option<(u64, Instant)>);
+
+impl AutopilotClock {
+    pub fn saw(&mut self, autopilot_us: u64) {
+        if autopilot_us != 0 {
+            self.0 = Some((autopilot_us, Instant::now()));
+        }
+    }
+
+    /// The autopilot's time now, if any timestamped message has arrived yet.
+    pub fn now_us(&self) -> Option<u64> {
+        self.0.map(|(t, at)| t + at.elapsed().as_micros() as u64)
+    }
+}
+
 /// Maps autopilot frames to telemetry, keeping its clock.
 pub struct Mapper {
     ids: Ids,
-    /// The autopilot's clock last seen, and when (local).
-    clock: Option<(u64, Instant)>,
+    clock: AutopilotClock,
 }
 
 impl Mapper {
     pub fn new(ids: Ids) -> Self {
-        Self { ids, clock: None }
-    }
-
-    fn saw_clock(&mut self, autopilot_us: u64) {
-        if autopilot_us != 0 {
-            self.clock = Some((autopilot_us, Instant::now()));
+        Self {
+            ids,
+            clock: AutopilotClock::default(),
         }
     }
 
     /// The autopilot's time now, as best known (0 before any timestamped message).
     fn autopilot_now_us(&self) -> u64 {
-        self.clock
-            .map(|(t, at)| t + at.elapsed().as_micros() as u64)
-            .unwrap_or(0)
+        self.clock.now_us().unwrap_or(0)
     }
 
     /// Whether a frame comes from our autopilot.
@@ -165,19 +177,18 @@ impl Mapper {
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
                 let p = map::local_position_from_mavlink(p);
-                self.saw_clock(p.timestamp);
+                self.clock.saw(p.timestamp);
                 Some(Telemetry::LocalPosition(p))
             }
             MavMessage::ATTITUDE_QUATERNION(a) => {
                 let (a, _rates) = map::attitude_from_mavlink(a);
-                self.saw_clock(a.timestamp);
+                self.clock.saw(a.timestamp);
                 Some(Telemetry::Attitude(a))
             }
             MavMessage::ODOMETRY(o) => {
-                let mut o = map::odometry_from_mavlink(o, 0);
                 // On the autopilot's clock, like the other telemetry.
-                o.timestamp = o.timestamp_sample;
-                self.saw_clock(o.timestamp);
+                let o = map::odometry_from_mavlink(o, o.time_usec);
+                self.clock.saw(o.timestamp);
                 Some(Telemetry::Odometry(o))
             }
             MavMessage::EXTENDED_SYS_STATE(s) => Some(Telemetry::LandDetected(

@@ -167,20 +167,7 @@ fn decode(prefix: &str, key: &str, type_name: &str, payload: &[u8]) -> anyhow::R
         .and_then(|rest| rest.split_once('/'))
         .map(|(source, _topic)| source)
         .ok_or_else(|| anyhow!("key is not <prefix>/<source>/<topic>"))?;
-    let body = payload
-        .strip_prefix(&CDR_LE_HEADER[..2])
-        .and_then(|rest| rest.get(2..))
-        .ok_or_else(|| anyhow!("payload does not start with the CDR little-endian header 00 01"))?;
-    // DDS writers may pad to 4 bytes; the exact length is the message's own CDR size.
-    let message = AnyMessage::decode_cdr(type_name, body)
-        .or_else(|e| {
-            let trimmed = body.len().saturating_sub(3)..=body.len();
-            trimmed
-                .filter_map(|n| AnyMessage::decode_cdr(type_name, &body[..n]).ok())
-                .next()
-                .ok_or(e)
-        })
-        .map_err(|e| anyhow!("{e}"))?;
+    let message = AnyMessage::decode_cdr_encapsulated(type_name, payload).map_err(|e| anyhow!("{e}"))?;
     Ok(Received {
         source: source.to_string(),
         message,
@@ -190,7 +177,7 @@ fn decode(prefix: &str, key: &str, type_name: &str, payload: &[u8]) -> anyhow::R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use slung_proto::msg::PeerStatus;
+    use slung_proto::msg::{GroundCommand, PeerStatus};
 
     fn encapsulated<M: Message>(m: &M) -> Vec<u8> {
         let mut buf = vec![0u8; M::CDR_SIZE + 4];
@@ -211,6 +198,17 @@ mod tests {
         let r = decode("slung/", "slung/2/peer_status", "PeerStatus", &encapsulated(&status)).expect("valid payload");
         assert_eq!(r.source, "2");
         assert_eq!(r.message, AnyMessage::PeerStatus(status));
+        // DDS writers pad the payload to a multiple of 4 bytes (GroundCommand's is 10).
+        let command = GroundCommand {
+            timestamp: 5,
+            target_drone: 0,
+            command: GroundCommand::COMMAND_LAND,
+        };
+        let mut padded = encapsulated(&command);
+        assert_eq!(padded.len(), 4 + 10);
+        padded.extend([0u8; 2]);
+        let r = decode("slung/", "slung/gcs/ground_command", "GroundCommand", &padded).expect("padded payload");
+        assert_eq!(r.message, AnyMessage::GroundCommand(command));
     }
 
     #[test]

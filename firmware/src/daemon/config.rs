@@ -205,10 +205,11 @@ impl TryFrom<String> for UdpEndpoint {
 pub struct EstimatorTuning {
     /// How often load_pose_estimate is computed and published.
     pub publish_rate_hz: f64,
-    /// Mahalanobis gate (chi-square, 6 dof).
-    pub gate_chi2: f64,
-    /// Without an accepted observation for this long the estimate is invalid.
-    pub max_coast_s: f64,
+    /// Mahalanobis gate (chi-square, 6 dof); unset: the filter's default (99.9 %).
+    pub gate_chi2: Option<f64>,
+    /// Without an accepted observation for this long the estimate is invalid; unset: the
+    /// filter's default (1 s).
+    pub max_coast_s: Option<f64>,
     /// Principal moments of inertia of the load (FRD axes); its mass is `core.formation.load_mass_kg`.
     pub load_inertia_kg_m2: [f64; 3],
     /// Height of the marker's centre above the load's centre.
@@ -230,8 +231,8 @@ impl Default for EstimatorTuning {
     fn default() -> Self {
         Self {
             publish_rate_hz: 10.0,
-            gate_chi2: 22.46,
-            max_coast_s: 1.0,
+            gate_chi2: None,
+            max_coast_s: None,
             // The thesis load (the formation's default mass): a solid 1.62 kg box of
             // 0.3 x 0.3 x 0.2 m with the marker on its top face.
             load_inertia_kg_m2: [0.017_55, 0.017_55, 0.0243],
@@ -405,8 +406,9 @@ impl DaemonConfig {
         let e = &self.estimator;
         for (key, v) in [
             ("estimator.publish_rate_hz", e.publish_rate_hz),
-            ("estimator.gate_chi2", e.gate_chi2),
-            ("estimator.max_coast_s", e.max_coast_s),
+            // Unset means the filter's default: nothing to check.
+            ("estimator.gate_chi2", e.gate_chi2.unwrap_or(1.0)),
+            ("estimator.max_coast_s", e.max_coast_s.unwrap_or(1.0)),
             (
                 "estimator.load_inertia_kg_m2",
                 e.load_inertia_kg_m2.iter().copied().fold(f64::INFINITY, f64::min),

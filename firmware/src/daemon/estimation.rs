@@ -303,7 +303,11 @@ fn estimator_config(
             cable_ang_accel_rad_s2_rt_hz: tuning.cable_ang_accel_rad_s2_rt_hz,
         },
     );
-    config.gate_chi2 = tuning.gate_chi2;
-    config.max_coast_us = (tuning.max_coast_s * 1e6) as u64;
+    if let Some(gate) = tuning.gate_chi2 {
+        config.gate_chi2 = gate;
+    }
+    if let Some(coast_s) = tuning.max_coast_s {
+        config.max_coast_us = crate::config::secs_to_us(coast_s as f32);
+    }
     config
 }

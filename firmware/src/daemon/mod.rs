@@ -19,4 +19,4 @@ pub mod ulog_sink;
 
 pub use bus::{Bus, Received};
 pub use config::{BusConfig, ConfigFileError, DaemonConfig};
-pub use run::run;
+pub use run::{run, run_file};

@@ -6,11 +6,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
 use slung_proto::AnyMessage;
-use slung_proto::msg::{GroundCommand as GroundCommandMsg, MarkerObservation, OffboardControlMode, VehicleStatus};
+use slung_proto::msg::{MarkerObservation, OffboardControlMode};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc::Receiver;
 
-use super::autopilot::{Autopilot, Ids, Telemetry};
+use super::autopilot::{Autopilot, AutopilotClock, Ids, Telemetry};
 use super::bus::{Bus, Received};
 use super::config::{AirborneShutdown, DaemonConfig, LogTarget, LoggingConfig};
 use super::estimation::Estimation;
@@ -19,6 +19,11 @@ use super::ulog_sink::UlogSink;
 use super::{camera, gcs};
 use crate::core::{Core, GroundCommand, Inputs};
 use crate::log::{Event, Level};
+
+/// `slungd --config FILE` (and `slung-hil daemon --config FILE`): validates the file, then [`run`].
+pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
+    run(DaemonConfig::from_file(path)?)
+}
 
 /// Runs the daemon until SIGTERM/SIGINT and the shutdown policy are through; builds its own
 /// tokio runtime (two worker threads: Zenoh needs a multi-threaded one).
@@ -65,22 +70,6 @@ impl Clock {
     }
 }
 
-/// The autopilot's clock as last seen, to age our own camera's captures.
-#[derive(Default)]
-struct AutopilotClock(Option<(u64, Instant)>);
-
-impl AutopilotClock {
-    fn saw(&mut self, t_us: u64) {
-        if t_us != 0 {
-            self.0 = Some((t_us, Instant::now()));
-        }
-    }
-
-    fn now_us(&self) -> Option<u64> {
-        self.0.map(|(t, at)| t + at.elapsed().as_micros() as u64)
-    }
-}
-
 struct Daemon {
     config: DaemonConfig,
     clock: Clock,
@@ -104,32 +93,6 @@ async fn recv_opt<T>(rx: &mut Option<Receiver<T>>) -> Option<T> {
     }
 }
 
-fn ground_command(code: u8) -> Option<GroundCommand> {
-    Some(match code {
-        GroundCommandMsg::COMMAND_START => GroundCommand::Start,
-        GroundCommandMsg::COMMAND_MISSION => GroundCommand::Mission,
-        GroundCommandMsg::COMMAND_STOP_MISSION => GroundCommand::StopMission,
-        GroundCommandMsg::COMMAND_LAND => GroundCommand::Land,
-        GroundCommandMsg::COMMAND_HOLD => GroundCommand::Hold,
-        GroundCommandMsg::COMMAND_RESUME => GroundCommand::Resume,
-        GroundCommandMsg::COMMAND_KILL => GroundCommand::Kill,
-        _ => return None,
-    })
-}
-
-/// What the loop knows of the vehicle, for the shutdown policy.
-#[derive(Default)]
-struct Vehicle {
-    armed: bool,
-    landed: bool,
-}
-
-impl Vehicle {
-    fn airborne(&self) -> bool {
-        self.armed && !self.landed
-    }
-}
-
 impl Daemon {
     fn start(config: DaemonConfig) -> anyhow::Result<Self> {
         Ok(Self {
@@ -147,8 +110,8 @@ impl Daemon {
         let bus = Bus::open(&cfg.bus).await?;
         let ids = Ids {
             drone_id,
-            our_component: u8::try_from(cfg.core.offboard.source_component)
-                .map_err(|_| anyhow!("core.offboard.source_component must be 0..=255"))?,
+            // CoreConfig::validate keeps it within 0..=255.
+            our_component: cfg.core.offboard.source_component as u8,
             autopilot_component: cfg.core.offboard.target_component,
         };
         let (tap, tap_rx) = match &cfg.gcs {
@@ -190,7 +153,6 @@ impl Daemon {
 
         let mut inputs = Inputs::default();
         let mut wake_us = 0u64;
-        let mut vehicle = Vehicle::default();
         let mut ap_clock = AutopilotClock::default();
         let mut latency = Latency::default();
         let mut last_mode: Option<OffboardControlMode> = None;
@@ -203,7 +165,7 @@ impl Daemon {
                 _ = sigterm.recv() => stop = true,
                 _ = sigint.recv() => stop = true,
                 Some(t) = links.telemetry.recv() => {
-                    self.telemetry(t, &mut inputs, &mut vehicle, &mut ap_clock, &mut latency, &mut estimation, &mut log);
+                    self.telemetry(t, &mut inputs, &mut ap_clock, &mut latency, &mut estimation, &mut log);
                 }
                 Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation, &mut log),
                 Some(r) = links.ground.recv() => self.ground(r, &mut inputs, &mut log),
@@ -231,15 +193,7 @@ impl Daemon {
             }
             // Everything else already waiting goes into the same step.
             while let Ok(t) = links.telemetry.try_recv() {
-                self.telemetry(
-                    t,
-                    &mut inputs,
-                    &mut vehicle,
-                    &mut ap_clock,
-                    &mut latency,
-                    &mut estimation,
-                    &mut log,
-                );
+                self.telemetry(t, &mut inputs, &mut ap_clock, &mut latency, &mut estimation, &mut log);
             }
             while let Ok(r) = links.peers.try_recv() {
                 self.peer(r, &mut inputs, &mut estimation, &mut log);
@@ -250,7 +204,7 @@ impl Daemon {
 
             if stop && stop_deadline.is_none() {
                 let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
-                if vehicle.airborne() {
+                if core.airborne() {
                     let command = match cfg.shutdown.airborne {
                         AirborneShutdown::Hold => GroundCommand::Hold,
                         AirborneShutdown::Land => GroundCommand::Land,
@@ -271,7 +225,7 @@ impl Daemon {
                 break;
             }
             if let Some(deadline) = stop_deadline {
-                if !vehicle.airborne() {
+                if !core.airborne() {
                     tracing::info!("landed: stopping");
                     break;
                 }
@@ -282,7 +236,7 @@ impl Daemon {
             }
 
             let now_us = self.clock.now_us();
-            let out = core.step(now_us, &inputs).clone();
+            let out = core.step(now_us, &inputs);
             inputs = Inputs::default();
             // At least 100 us (no busy loop), at most 100 ms (signals and shutdown are checked here).
             wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
@@ -351,7 +305,6 @@ impl Daemon {
         &self,
         t: Telemetry,
         inputs: &mut Inputs,
-        vehicle: &mut Vehicle,
         ap_clock: &mut AutopilotClock,
         latency: &mut Latency,
         estimation: &mut Estimation,
@@ -360,7 +313,6 @@ impl Daemon {
         let now_us = self.clock.now_us();
         match t {
             Telemetry::Status(s) => {
-                vehicle.armed = s.arming_state == VehicleStatus::ARMING_STATE_ARMED;
                 log.log(&AnyMessage::VehicleStatus(s), 0);
                 inputs.vehicle_status = Some(s);
             }
@@ -384,7 +336,6 @@ impl Daemon {
                 inputs.odometry = Some(o);
             }
             Telemetry::LandDetected(l) => {
-                vehicle.landed = l.landed;
                 log.log(&AnyMessage::VehicleLandDetected(l), 0);
                 inputs.land_detected = Some(l);
             }
@@ -421,7 +372,7 @@ impl Daemon {
         if g.target_drone != 0 && g.target_drone != self.config.core.drone_id {
             return;
         }
-        let Some(command) = ground_command(g.command) else {
+        let Some(command) = GroundCommand::from_code(g.command) else {
             tracing::warn!(command = g.command, "unknown ground command ignored");
             return;
         };
@@ -485,35 +436,4 @@ fn event(e: &Event, now_us: u64, log: &mut UlogSink) {
         Level::Error => 3,
     };
     log.text(level, now_us, &text);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ground_command_codes_follow_the_core_order() {
-        assert_eq!(
-            ground_command(GroundCommandMsg::COMMAND_START),
-            Some(GroundCommand::Start)
-        );
-        assert_eq!(
-            ground_command(GroundCommandMsg::COMMAND_KILL),
-            Some(GroundCommand::Kill)
-        );
-        assert_eq!(
-            ground_command(GroundCommandMsg::COMMAND_RESUME),
-            Some(GroundCommand::Resume)
-        );
-        assert_eq!(ground_command(0), None);
-        assert_eq!(ground_command(8), None);
-    }
-
-    #[test]
-    fn airborne_means_armed_and_not_landed() {
-        let v = |armed, landed| Vehicle { armed, landed }.airborne();
-        assert!(v(true, false));
-        assert!(!v(true, true));
-        assert!(!v(false, false));
-    }
 }

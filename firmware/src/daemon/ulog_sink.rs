@@ -10,34 +10,15 @@
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, PoisonError};
 
 use anyhow::Context;
 use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
 use slung_proto::ulog::InfoValue;
-use slung_proto::ulog::writer::ByteSink;
-
-/// The bytes logged since the last sync, shared between the ULog writer and the file writer.
-#[derive(Clone, Default)]
-struct Pending(Arc<Mutex<Vec<u8>>>);
-
-impl ByteSink for Pending {
-    type Error = std::convert::Infallible;
-    fn write_all(&mut self, bytes: &[u8]) -> Result<(), Self::Error> {
-        // A poisoned lock only means a panic elsewhere mid-append; the bytes are still ours.
-        self.0
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .extend_from_slice(bytes);
-        Ok(())
-    }
-}
 
 /// Messages between syncs: a `Vec` the file receives whole.
 pub struct UlogSink {
-    log: FlightLog<Pending>,
-    pending: Pending,
+    log: FlightLog<Vec<u8>>,
     file: File,
     path: PathBuf,
     failed: bool,
@@ -49,9 +30,8 @@ impl UlogSink {
         std::fs::create_dir_all(dir).with_context(|| format!("creating log.dir {}", dir.display()))?;
         let path = dir.join(format!("slungd-{drone_id}-{}.ulg", utc_stamp()));
         let file = File::create(&path).with_context(|| format!("creating flight log {}", path.display()))?;
-        let pending = Pending::default();
-        let mut log = FlightLog::new(pending.clone(), start_us).map_err(|e| anyhow::anyhow!("ULog header: {e}"))?;
-        let info = |log: &mut FlightLog<Pending>, key: &str, value: &str| {
+        let mut log = FlightLog::new(Vec::new(), start_us).map_err(|e| anyhow::anyhow!("ULog header: {e}"))?;
+        let info = |log: &mut FlightLog<Vec<u8>>, key: &str, value: &str| {
             log.info(key, InfoValue::Chars(value.as_bytes()))
                 .map_err(|e| anyhow::anyhow!("ULog info {key}: {e}"))
         };
@@ -60,7 +40,6 @@ impl UlogSink {
         info(&mut log, "sys_uuid", &format!("slung-drone-{drone_id}"))?;
         let mut sink = Self {
             log,
-            pending,
             file,
             path,
             failed: false,
@@ -90,14 +69,14 @@ impl UlogSink {
 
     /// Writes what was logged since the last sync and fsyncs the file.
     pub fn sync(&mut self) -> anyhow::Result<()> {
-        let bytes = std::mem::take(&mut *self.pending.0.lock().unwrap_or_else(PoisonError::into_inner));
+        // Drained in place: the buffer keeps its capacity from one sync to the next.
+        let bytes = self.log.sink_mut();
         if bytes.is_empty() {
             return Ok(());
         }
-        self.file
-            .write_all(&bytes)
-            .and_then(|()| self.file.sync_data())
-            .with_context(|| format!("writing flight log {}", self.path.display()))
+        let written = self.file.write_all(bytes).and_then(|()| self.file.sync_data());
+        bytes.clear();
+        written.with_context(|| format!("writing flight log {}", self.path.display()))
     }
 
     fn fail(&mut self, error: &str) {
@@ -108,33 +87,13 @@ impl UlogSink {
     }
 }
 
-/// `YYYY-MM-DDTHH-MM-SSZ` from the system clock (no `:` in file names).
+/// `YYYY-MM-DDTHH-MM-SSZ` from the system clock (RFC 3339 without `:`, which file names avoid).
 fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    let (y, m, d) = civil_from_days(days as i64);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}-{:02}-{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    utc_stamp_of(std::time::SystemTime::now())
 }
 
-/// Days since 1970-01-01 to (year, month, day), proleptic Gregorian (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
+fn utc_stamp_of(t: std::time::SystemTime) -> String {
+    humantime::format_rfc3339_seconds(t).to_string().replace(':', "-")
 }
 
 #[cfg(test)]
@@ -144,10 +103,12 @@ mod tests {
     use slung_proto::ulog::file::UlogFile;
 
     #[test]
-    fn civil_dates_match_known_days() {
-        assert_eq!(civil_from_days(0), (1970, 1, 1));
-        assert_eq!(civil_from_days(19_782), (2024, 2, 29));
-        assert_eq!(civil_from_days(20_801), (2026, 12, 14));
+    fn file_stamps_are_utc_without_colons() {
+        let day = |d: u64| std::time::UNIX_EPOCH + std::time::Duration::from_secs(d * 86_400);
+        assert_eq!(utc_stamp_of(std::time::UNIX_EPOCH), "1970-01-01T00-00-00Z");
+        assert_eq!(utc_stamp_of(day(19_782)), "2024-02-29T00-00-00Z");
+        let t = day(20_801) + std::time::Duration::from_secs(3 * 3600 + 4 * 60 + 5);
+        assert_eq!(utc_stamp_of(t), "2026-12-14T03-04-05Z");
     }
 
     #[test]

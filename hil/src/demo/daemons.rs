@@ -11,7 +11,9 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde::Serialize;
 
-/// CPU and memory of one daemon over the flight.
+use super::report::round;
+
+/// CPU and memory of one daemon over the flight, rounded as the summary shows them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Usage {
     /// CPU time over wall time while sampled, percent of one core.
@@ -31,8 +33,6 @@ pub struct Daemon {
     first: Option<(Instant, f64)>,
     last: Option<(Instant, f64)>,
     max_rss_kb: u64,
-    /// Set when the demo killed it on purpose (fault injection).
-    pub killed_at_s: Option<f64>,
     pub exit: Option<std::process::ExitStatus>,
 }
 
@@ -57,7 +57,6 @@ impl Daemon {
             first: None,
             last: None,
             max_rss_kb: 0,
-            killed_at_s: None,
             exit: None,
         })
     }
@@ -108,9 +107,9 @@ impl Daemon {
             _ => (f64::NAN, 0.0),
         };
         Usage {
-            cpu_percent,
-            max_rss_mb: self.max_rss_kb as f64 * 1024.0 / 1e6,
-            sampled_s,
+            cpu_percent: round(cpu_percent, 2),
+            max_rss_mb: round(self.max_rss_kb as f64 * 1024.0 / 1e6, 2),
+            sampled_s: round(sampled_s, 1),
         }
     }
 

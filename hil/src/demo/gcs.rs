@@ -6,9 +6,7 @@
 //! drone silent it commands nothing: the daemons' own failsafe (Hold, then lower and land) flies.
 //! Commands are repeated every second while the condition lasts, since one may be lost.
 
-use slung_proto::msg::GroundCommand;
-
-use slung_firmware::Phase;
+use slung_firmware::{GroundCommand, Phase};
 
 /// Repeat period of an unanswered command.
 const REPEAT_S: f64 = 1.0;
@@ -21,7 +19,7 @@ pub struct Operator {
     mission_begun: bool,
     landing: bool,
     hold_since_s: Option<f64>,
-    last: Option<(u8, f64)>,
+    last: Option<(GroundCommand, f64)>,
 }
 
 /// What the operator sees of one drone.
@@ -43,7 +41,7 @@ impl Operator {
     }
 
     /// The command to publish now (to all drones), if any.
-    pub fn poll(&mut self, t_s: f64, drones: &[DroneView]) -> Option<u8> {
+    pub fn poll(&mut self, t_s: f64, drones: &[DroneView]) -> Option<GroundCommand> {
         let live: Vec<Phase> = drones.iter().filter(|d| d.alive).filter_map(|d| d.phase).collect();
         let everyone_heard = drones.iter().all(|d| d.alive && d.phase.is_some());
         let all = |p: Phase| !live.is_empty() && live.iter().all(|q| *q == p);
@@ -63,13 +61,13 @@ impl Operator {
             self.hold_since_s = None;
         }
         let want = if !self.started && everyone_heard && all(Phase::Setup) {
-            Some(GroundCommand::COMMAND_START)
+            Some(GroundCommand::Start)
         } else if everyone_heard && !self.mission_begun && all(Phase::Hover) {
-            Some(GroundCommand::COMMAND_MISSION)
+            Some(GroundCommand::Mission)
         } else if everyone_heard && self.mission_begun && !self.landing && all(Phase::Hover) {
-            Some(GroundCommand::COMMAND_LAND)
+            Some(GroundCommand::Land)
         } else if everyone_heard && self.hold_since_s.is_some_and(|t0| t_s - t0 >= HOLD_SETTLE_S) {
-            Some(GroundCommand::COMMAND_RESUME)
+            Some(GroundCommand::Resume)
         } else {
             None
         };
@@ -102,18 +100,15 @@ mod tests {
     #[test]
     fn a_whole_mission_is_start_mission_land() {
         let mut op = Operator::new();
-        assert_eq!(op.poll(0.0, &view(&[Setup, Setup])), Some(GroundCommand::COMMAND_START));
+        assert_eq!(op.poll(0.0, &view(&[Setup, Setup])), Some(GroundCommand::Start));
         // Repeated only after a second.
         assert_eq!(op.poll(0.5, &view(&[Setup, Setup])), None);
-        assert_eq!(op.poll(1.1, &view(&[Setup, Setup])), Some(GroundCommand::COMMAND_START));
+        assert_eq!(op.poll(1.1, &view(&[Setup, Setup])), Some(GroundCommand::Start));
         assert_eq!(op.poll(2.0, &view(&[Arming, Setup])), None);
         assert_eq!(op.poll(3.0, &view(&[Hover, Tensioning])), None);
-        assert_eq!(
-            op.poll(4.0, &view(&[Hover, Hover])),
-            Some(GroundCommand::COMMAND_MISSION)
-        );
+        assert_eq!(op.poll(4.0, &view(&[Hover, Hover])), Some(GroundCommand::Mission));
         assert_eq!(op.poll(5.0, &view(&[Mission, Mission])), None);
-        assert_eq!(op.poll(9.0, &view(&[Hover, Hover])), Some(GroundCommand::COMMAND_LAND));
+        assert_eq!(op.poll(9.0, &view(&[Hover, Hover])), Some(GroundCommand::Land));
         assert_eq!(op.poll(10.0, &view(&[Lowering, Lowering])), None);
         // Back in Setup after landing: no second start.
         assert_eq!(op.poll(20.0, &view(&[Setup, Setup])), None);
@@ -124,7 +119,7 @@ mod tests {
         let mut op = Operator::new();
         op.poll(0.0, &view(&[Mission, Mission]));
         assert_eq!(op.poll(1.0, &view(&[Hold, Hold])), None);
-        assert_eq!(op.poll(2.1, &view(&[Hold, Hold])), Some(GroundCommand::COMMAND_RESUME));
+        assert_eq!(op.poll(2.1, &view(&[Hold, Hold])), Some(GroundCommand::Resume));
         let mut lost = view(&[Hold, Hold]);
         lost[1].alive = false;
         let mut op = Operator::new();

@@ -26,12 +26,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use slung_firmware::Phase;
-use slung_firmware::daemon::{Bus, BusConfig, Received};
+use slung_firmware::daemon::{Bus, Received};
 use slung_host_sim::px4::{CameraFeed, Fleet, Link, PtyLink, RcSwitch};
 use slung_host_sim::serve::{RealtimeSim, SimRequest};
 use slung_host_sim::world::World;
 use slung_proto::AnyMessage;
-use slung_proto::msg::GroundCommand;
+use slung_proto::msg::GroundCommand as GroundCommandMsg;
 use tokio::sync::mpsc;
 
 use daemons::Daemon;
@@ -43,8 +43,8 @@ use setup::{Endpoints, Plan};
 /// What `slung-hil demo` was asked for.
 #[derive(Debug, Clone)]
 pub struct DemoOptions {
-    pub drones: u8,
     pub out: PathBuf,
+    /// What is flown, the number of drones included.
     pub plan: Plan,
     pub faults: Vec<Fault>,
     /// Give up after this long.
@@ -56,7 +56,6 @@ pub struct DemoOptions {
 impl DemoOptions {
     pub fn new(drones: u8, out: PathBuf) -> Self {
         Self {
-            drones,
             out,
             plan: Plan::thesis(drones),
             faults: Vec::new(),
@@ -79,7 +78,6 @@ pub struct FaultRecord {
 /// The outcome the summary is written from.
 pub struct Flight {
     pub plan: Plan,
-    pub drones: u8,
     pub recorder: Recorder,
     pub faults: Vec<FaultRecord>,
     pub duration_s: f64,
@@ -136,17 +134,16 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<bool> {
 
 /// The flight itself: world, daemons, ground station, until landed, failed or timed out.
 fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
-    let n = opts.drones;
     let plan = &opts.plan;
-    let world_cfg = plan.world()?;
-    let world = World::new(world_cfg.clone()).context("building the demo world")?;
+    let n = plan.drones;
+    let world = World::new(plan.world()?).context("building the demo world")?;
     let endpoints = Endpoints::allocate(n)?;
 
     let mut links: Vec<Box<dyn Link>> = Vec::new();
     let mut configs = Vec::new();
     for i in 1..=n {
         let link = PtyLink::open().with_context(|| format!("pseudo-terminal for vehicle {i}"))?;
-        let text = setup::daemon_toml(plan, &world_cfg, i, link.slave_path(), &endpoints, log_dir);
+        let text = setup::daemon_toml(plan, &world, i, link.slave_path(), &endpoints, log_dir);
         let path = opts.out.join(format!("daemon{i}.toml"));
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
         configs.push(path);
@@ -187,7 +184,6 @@ fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
     logs.sort();
     Ok(Flight {
         plan: plan.clone(),
-        drones: n,
         recorder,
         faults,
         duration_s,
@@ -249,9 +245,8 @@ async fn ground_station(
     sim: &RealtimeSim,
     daemons: &mut [Daemon],
 ) -> anyhow::Result<GroundResult> {
-    let n = opts.drones;
-    let bus_cfg: BusConfig = toml::from_str(&endpoints.gcs_bus_toml()).context("the ground station's [bus] table")?;
-    let bus = Bus::open(&bus_cfg)
+    let n = opts.plan.drones;
+    let bus = Bus::open(&endpoints.gcs_bus())
         .await
         .context("opening the ground station's Zenoh session")?;
     let mut subs = subscribe(&bus).await?;
@@ -290,10 +285,10 @@ async fn ground_station(
             })
             .collect();
         if let Some(command) = operator.poll(t_s, &views) {
-            let msg = GroundCommand {
+            let msg = GroundCommandMsg {
                 timestamp: (t_s * 1e6) as u64,
                 target_drone: 0,
-                command,
+                command: command.code(),
             };
             bus.publish("gcs", &msg).await.context("publishing a ground command")?;
             view.command(t_s, command);
@@ -368,7 +363,6 @@ fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &Rea
                 FaultKind::KillDaemon => {
                     if let Some(d) = daemons.iter_mut().find(|d| d.drone == drone) {
                         d.kill();
-                        d.killed_at_s = Some(t_s);
                     }
                     f.ended_at_s = Some(t_s);
                 }

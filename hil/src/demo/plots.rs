@@ -4,10 +4,13 @@
 //! Text needs a TrueType font; the first of the usual system fonts found is used. Without one the
 //! plots are skipped (and the report says so) rather than drawn unlabelled.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::{Context, anyhow, bail};
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -101,25 +104,84 @@ fn err<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> anyhow::Error 
     move |e| anyhow!("{what}: {e}")
 }
 
+/// One plot, drawn into the file at the path given.
+type DrawFn<'a> = dyn Fn(&Path) -> anyhow::Result<()> + 'a;
+
 /// Draws every plot into `out`; returns the file names written.
 pub fn draw_all(f: &Flight, out: &Path) -> anyhow::Result<Vec<String>> {
     if !font_ready() {
         bail!("no TrueType font found under /usr/share/fonts; plots skipped");
     }
-    if f.recorder.truth.is_empty() {
+    let Some(t_end_s) = f.recorder.truth.last().map(|(t, _)| *t) else {
         bail!("no truth recorded; nothing to plot");
-    }
+    };
+    let plots: [(&str, &DrawFn); 4] = [
+        ("tracks_top.png", &|p| tracks_top(f, p)),
+        ("heights.png", &|p| heights(f, t_end_s, p)),
+        ("phases.png", &|p| phases(f, t_end_s, p)),
+        ("estimate.png", &|p| estimate(f, t_end_s, p)),
+    ];
     let mut names = Vec::new();
-    for (name, draw) in [
-        ("tracks_top.png", tracks_top as fn(&Flight, &Path) -> anyhow::Result<()>),
-        ("heights.png", heights),
-        ("phases.png", phases),
-        ("estimate.png", estimate),
-    ] {
-        draw(f, &out.join(name)).with_context(|| format!("drawing {name}"))?;
+    for (name, draw) in plots {
+        draw(&out.join(name)).with_context(|| format!("drawing {name}"))?;
         names.push(name.to_string());
     }
     Ok(names)
+}
+
+type Canvas<'p> = DrawingArea<BitMapBackend<'p>, Shift>;
+type Chart<'a, 'p> = ChartContext<'a, BitMapBackend<'p>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A white PNG of `size` pixels at `path`.
+fn canvas(path: &Path, size: (u32, u32)) -> anyhow::Result<Canvas<'_>> {
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(err("fill"))?;
+    Ok(root)
+}
+
+/// A full-size chart: caption, axes over `x` and `y`, the mesh with its axis names.
+fn chart<'a, 'p>(
+    root: &'a Canvas<'p>,
+    caption: &str,
+    x: Range<f64>,
+    y: Range<f64>,
+    (x_desc, y_desc): (&str, &str),
+) -> anyhow::Result<Chart<'a, 'p>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, (FONT, 24))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x, y)
+        .map_err(err("chart"))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .draw()
+        .map_err(err("mesh"))?;
+    Ok(chart)
+}
+
+/// The load's track, thick and black, in the legend as "load".
+fn draw_load(chart: &mut Chart, points: Vec<(f64, f64)>) -> anyhow::Result<()> {
+    chart
+        .draw_series(LineSeries::new(points, BLACK.stroke_width(3)))
+        .map_err(err("load"))?
+        .label("load")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+    Ok(())
+}
+
+/// Draws the legend and writes the PNG.
+fn finish<'a, 'p: 'a>(chart: &mut Chart<'a, 'p>, root: &Canvas<'p>) -> anyhow::Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err("legend"))?;
+    root.present().map_err(err("write"))
 }
 
 /// Top view: east to the right, north up.
@@ -131,32 +193,21 @@ fn tracks_top(f: &Flight, path: &Path) -> anyhow::Result<()> {
     let pts: Vec<[f64; 3]> = xs.collect();
     let (e0, e1) = range(pts.iter().map(|p| p[1]), 0.3);
     let (n0, n1) = range(pts.iter().map(|p| p[0]), 0.3);
-    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(err("fill"))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Tracks from above (truth)", (FONT, 24))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(e0..e1, n0..n1)
-        .map_err(err("chart"))?;
-    chart
-        .configure_mesh()
-        .x_desc("east, m")
-        .y_desc("north, m")
-        .draw()
-        .map_err(err("mesh"))?;
-    let load: Vec<(f64, f64)> = rec
+    let root = canvas(path, (800, 800))?;
+    let mut chart = chart(
+        &root,
+        "Tracks from above (truth)",
+        e0..e1,
+        n0..n1,
+        ("east, m", "north, m"),
+    )?;
+    let load = rec
         .truth
         .iter()
         .map(|(_, t)| (t.load.position_ned_m[1], t.load.position_ned_m[0]))
         .collect();
-    chart
-        .draw_series(LineSeries::new(load, BLACK.stroke_width(3)))
-        .map_err(err("load"))?
-        .label("load")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-    for k in 0..usize::from(f.drones) {
+    draw_load(&mut chart, load)?;
+    for k in 0..usize::from(f.plan.drones) {
         let c = palette(k);
         let track: Vec<(f64, f64)> = rec
             .truth
@@ -170,47 +221,29 @@ fn tracks_top(f: &Flight, path: &Path) -> anyhow::Result<()> {
             .label(format!("drone {}", k + 1))
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err("legend"))?;
-    root.present().map_err(err("write"))?;
-    Ok(())
+    finish(&mut chart, &root)
 }
 
-fn heights(f: &Flight, path: &Path) -> anyhow::Result<()> {
+fn heights(f: &Flight, t_end_s: f64, path: &Path) -> anyhow::Result<()> {
     let rec = &f.recorder;
-    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
     let (h0, h1) = range(
-        rec.truth.iter().flat_map(|(_, t)| {
-            std::iter::once(-t.load.position_ned_m[2]).chain(t.drones.iter().map(|d| -d.body.position_ned_m[2]))
-        }),
+        rec.load_heights().map(|h| h.height_m).chain(
+            rec.truth
+                .iter()
+                .flat_map(|(_, t)| t.drones.iter().map(|d| -d.body.position_ned_m[2])),
+        ),
         0.2,
     );
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(err("fill"))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Height above ground (truth) and setpoints", (FONT, 24))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..t_end, h0.min(0.0)..h1)
-        .map_err(err("chart"))?;
-    chart
-        .configure_mesh()
-        .x_desc("time, s")
-        .y_desc("height, m")
-        .draw()
-        .map_err(err("mesh"))?;
-    let load: Vec<(f64, f64)> = rec.truth.iter().map(|(t, s)| (*t, -s.load.position_ned_m[2])).collect();
-    chart
-        .draw_series(LineSeries::new(load, BLACK.stroke_width(3)))
-        .map_err(err("load"))?
-        .label("load")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-    for k in 0..usize::from(f.drones) {
+    let root = canvas(path, SIZE)?;
+    let mut chart = chart(
+        &root,
+        "Height above ground (truth) and setpoints",
+        0.0..t_end_s,
+        h0.min(0.0)..h1,
+        ("time, s", "height, m"),
+    )?;
+    draw_load(&mut chart, rec.load_heights().map(|h| (h.t_s, h.height_m)).collect())?;
+    for k in 0..usize::from(f.plan.drones) {
         let c = palette(k);
         let h: Vec<(f64, f64)> = rec
             .truth
@@ -227,34 +260,25 @@ fn heights(f: &Flight, path: &Path) -> anyhow::Result<()> {
             .draw_series(sp.into_iter().map(|p| Circle::new(p, 1, c.mix(0.5).filled())))
             .map_err(err("setpoints"))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err("legend"))?;
-    root.present().map_err(err("write"))?;
-    Ok(())
+    finish(&mut chart, &root)
 }
 
-fn phases(f: &Flight, path: &Path) -> anyhow::Result<()> {
+fn phases(f: &Flight, t_end_s: f64, path: &Path) -> anyhow::Result<()> {
     let rec = &f.recorder;
-    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
-    let n = f64::from(f.drones);
-    let root = BitMapBackend::new(path, (1000, 200 + 60 * u32::from(f.drones))).into_drawing_area();
-    root.fill(&WHITE).map_err(err("fill"))?;
+    let n = f64::from(f.plan.drones);
+    let root = canvas(path, (1000, 200 + 60 * u32::from(f.plan.drones)))?;
     let (chart_area, legend_area) = root.split_horizontally(820);
     let mut chart = ChartBuilder::on(&chart_area)
         .caption("Flight phases", (FONT, 24))
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t_end, 0.0..n)
+        .build_cartesian_2d(0.0..t_end_s, 0.0..n)
         .map_err(err("chart"))?;
     chart
         .configure_mesh()
         .disable_y_mesh()
-        .y_labels(usize::from(f.drones) + 1)
+        .y_labels(usize::from(f.plan.drones) + 1)
         .y_label_formatter(&|y| {
             let d = y.floor() as i64 + 1;
             if *y - y.floor() < 0.01 || d < 1 {
@@ -270,7 +294,7 @@ fn phases(f: &Flight, path: &Path) -> anyhow::Result<()> {
         let y0 = k as f64 + 0.1;
         let y1 = k as f64 + 0.9;
         for (j, e) in entries.iter().enumerate() {
-            let t1 = entries.get(j + 1).map_or(t_end, |next| next.t_s);
+            let t1 = entries.get(j + 1).map_or(t_end_s, |next| next.t_s);
             chart
                 .draw_series(std::iter::once(Rectangle::new(
                     [(e.t_s, y0), (t1, y1)],
@@ -292,11 +316,9 @@ fn phases(f: &Flight, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn estimate(f: &Flight, path: &Path) -> anyhow::Result<()> {
+fn estimate(f: &Flight, t_end_s: f64, path: &Path) -> anyhow::Result<()> {
     let rec = &f.recorder;
-    let t_end = rec.truth.last().map_or(1.0, |(t, _)| *t);
-    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
-    root.fill(&WHITE).map_err(err("fill"))?;
+    let root = canvas(path, (1000, 900))?;
     let panels = root.split_evenly((4, 1));
     let axes = ["north", "east", "down"];
     for (axis, area) in panels.iter().take(3).enumerate() {
@@ -315,7 +337,7 @@ fn estimate(f: &Flight, path: &Path) -> anyhow::Result<()> {
             .margin(8)
             .x_label_area_size(25)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.0..t_end, lo..hi)
+            .build_cartesian_2d(0.0..t_end_s, lo..hi)
             .map_err(err("chart"))?;
         chart.configure_mesh().y_desc("m").draw().map_err(err("mesh"))?;
         let truth: Vec<(f64, f64)> = rec
@@ -342,7 +364,7 @@ fn estimate(f: &Flight, path: &Path) -> anyhow::Result<()> {
         .margin(8)
         .x_label_area_size(30)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..t_end, 0.0..hi.max(0.05) * 1.1)
+        .build_cartesian_2d(0.0..t_end_s, 0.0..hi.max(0.05) * 1.1)
         .map_err(err("chart"))?;
     chart
         .configure_mesh()

@@ -2,28 +2,16 @@
 //! load (height, lift) and the last ground command. Hidden when stderr is not a terminal.
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use slung_proto::msg::GroundCommand;
+use slung_firmware::GroundCommand;
 
+use super::ALIVE_WITHIN_S;
 use super::record::Recorder;
 
 pub struct Progress {
     multi: MultiProgress,
     header: ProgressBar,
     drones: Vec<ProgressBar>,
-    last_command: &'static str,
-}
-
-pub fn command_name(command: u8) -> &'static str {
-    match command {
-        GroundCommand::COMMAND_START => "Start",
-        GroundCommand::COMMAND_MISSION => "Mission",
-        GroundCommand::COMMAND_STOP_MISSION => "StopMission",
-        GroundCommand::COMMAND_LAND => "Land",
-        GroundCommand::COMMAND_HOLD => "Hold",
-        GroundCommand::COMMAND_RESUME => "Resume",
-        GroundCommand::COMMAND_KILL => "Kill",
-        _ => "?",
-    }
+    last_command: Option<GroundCommand>,
 }
 
 impl Progress {
@@ -49,25 +37,22 @@ impl Progress {
             multi,
             header,
             drones,
-            last_command: "-",
+            last_command: None,
         }
     }
 
-    pub fn command(&mut self, _t_s: f64, command: u8) {
-        self.last_command = command_name(command);
+    pub fn command(&mut self, _t_s: f64, command: GroundCommand) {
+        self.last_command = Some(command);
     }
 
     pub fn update(&mut self, t_s: f64, rec: &Recorder) {
-        let (height, lift) = match (rec.truth.first(), rec.truth.last()) {
-            (Some((_, first)), Some((_, last))) => (
-                -last.load.position_ned_m[2],
-                first.load.position_ned_m[2] - last.load.position_ned_m[2],
-            ),
-            _ => (f64::NAN, f64::NAN),
-        };
+        let (height, lift) = rec
+            .load_heights()
+            .next_back()
+            .map_or((f64::NAN, f64::NAN), |h| (h.height_m, h.lift_m));
+        let command = self.last_command.map_or("-".to_string(), |c| format!("{c:?}"));
         self.header.set_message(format!(
-            "t {t_s:6.1} s  height {height:5.2} m  lift {lift:5.2} m  last command {}",
-            self.last_command
+            "t {t_s:6.1} s  height {height:5.2} m  lift {lift:5.2} m  last command {command}"
         ));
         self.header.tick();
         for (k, bar) in self.drones.iter().enumerate() {
@@ -87,7 +72,11 @@ impl Progress {
                 .find(|s| s.drone == drone)
                 .filter(|s| t_s - s.t_s < 0.5)
                 .map_or("   -  ".to_string(), |s| format!("{:5.3}", s.position_error_m));
-            let alive = if rec.alive(t_s, drone, 1.0) { "" } else { "  (silent)" };
+            let alive = if rec.alive(t_s, drone, ALIVE_WITHIN_S) {
+                ""
+            } else {
+                "  (silent)"
+            };
             bar.set_message(format!(
                 "{phase:<18} formation err {formation} m  estimate err {estimate} m{alive}"
             ));

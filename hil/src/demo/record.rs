@@ -62,6 +62,15 @@ pub struct FormationSample {
     pub error_m: f64,
 }
 
+/// The load's height at one truth snapshot (NED down flipped: the ground is at 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadHeight {
+    pub t_s: f64,
+    pub height_m: f64,
+    /// Above the first recorded height.
+    pub lift_m: f64,
+}
+
 /// A setpoint older than this is not compared with the drone (the stream stopped).
 const SETPOINT_FRESH_S: f64 = 0.2;
 
@@ -224,18 +233,23 @@ impl Recorder {
         });
     }
 
-    /// RMS formation error over the lifted phases (optionally one phase only).
-    pub fn formation_rms_m(&self, phase: Option<Phase>) -> Option<f64> {
+    /// RMS formation error over the lifted phases (optionally one drone or one phase only).
+    pub fn formation_rms_m(&self, drone: Option<u8>, phase: Option<Phase>) -> Option<f64> {
         rms(self
             .formation
             .iter()
-            .filter(|s| phase.is_none_or(|p| p == s.phase))
+            .filter(|s| drone.is_none_or(|d| d == s.drone) && phase.is_none_or(|p| p == s.phase))
             .map(|s| s.error_m))
     }
 
-    /// RMS estimate errors (m, deg) over the lifted phases.
-    pub fn estimate_rms(&self) -> (Option<f64>, Option<f64>, usize) {
-        let lifted: Vec<&EstimateSample> = self.estimates.iter().filter(|s| s.phase.is_some_and(scored)).collect();
+    /// RMS estimate errors (m, deg) over the lifted phases (optionally one drone's estimates
+    /// only), and how many estimates were scored.
+    pub fn estimate_rms(&self, drone: Option<u8>) -> (Option<f64>, Option<f64>, usize) {
+        let lifted: Vec<&EstimateSample> = self
+            .estimates
+            .iter()
+            .filter(|s| drone.is_none_or(|d| d == s.drone) && s.phase.is_some_and(scored))
+            .collect();
         (
             rms(lifted.iter().map(|s| s.position_error_m)),
             rms(lifted.iter().map(|s| s.attitude_error_deg)),
@@ -280,16 +294,23 @@ impl Recorder {
         want.peek().is_none()
     }
 
+    /// The load's height above the ground and its lift above its first recorded position, at
+    /// every truth snapshot in order.
+    pub fn load_heights(&self) -> impl DoubleEndedIterator<Item = LoadHeight> + '_ {
+        let z0 = self.truth.first().map_or(0.0, |(_, t)| t.load.position_ned_m[2]);
+        self.truth.iter().map(move |(t_s, t)| {
+            let z = t.load.position_ned_m[2];
+            LoadHeight {
+                t_s: *t_s,
+                height_m: -z,
+                lift_m: z0 - z,
+            }
+        })
+    }
+
     /// The load's largest lift above its first position, m.
     pub fn max_load_lift_m(&self) -> f64 {
-        let Some((_, first)) = self.truth.first() else {
-            return 0.0;
-        };
-        let z0 = first.load.position_ned_m[2];
-        self.truth
-            .iter()
-            .map(|(_, t)| z0 - t.load.position_ned_m[2])
-            .fold(0.0, f64::max)
+        self.load_heights().map(|h| h.lift_m).fold(0.0, f64::max)
     }
 
     /// Laps the load flew around the circle's centre (radius `radius_m` towards -x of the load's
@@ -369,7 +390,7 @@ mod tests {
         // Stale setpoint: not scored.
         r.truth(1.0, truth(1_000_000, [0.0; 3], [9.0, 0.0, -2.0]));
         assert_eq!(r.formation.len(), 1);
-        assert!((r.formation_rms_m(None).unwrap() - 0.4).abs() < 1e-12);
+        assert!((r.formation_rms_m(None, None).unwrap() - 0.4).abs() < 1e-12);
     }
 
     #[test]
@@ -389,9 +410,65 @@ mod tests {
             ..LoadPoseEstimate::default()
         };
         r.estimate(0.2, &e);
-        let (m, deg, n) = r.estimate_rms();
+        let (m, deg, n) = r.estimate_rms(None);
         assert_eq!(n, 1);
         assert!(m.unwrap() < 1e-9 && deg.unwrap() < 1e-6);
+    }
+
+    #[test]
+    fn rms_figures_are_taken_per_drone_or_over_all() {
+        let mut r = Recorder::new(2);
+        for (drone, error_m) in [(1, 0.3), (2, 0.4)] {
+            r.formation.push(FormationSample {
+                t_s: 1.0,
+                drone,
+                phase: Phase::Hover,
+                error_m,
+            });
+        }
+        assert!((r.formation_rms_m(Some(1), None).unwrap() - 0.3).abs() < 1e-12);
+        assert!((r.formation_rms_m(Some(2), Some(Phase::Hover)).unwrap() - 0.4).abs() < 1e-12);
+        assert_eq!(r.formation_rms_m(Some(2), Some(Phase::Mission)), None);
+        assert!((r.formation_rms_m(None, None).unwrap() - 0.125f64.sqrt()).abs() < 1e-12);
+        for (drone, phase, err) in [
+            (1, Phase::Hover, 0.1),
+            (2, Phase::Tensioning, 5.0),
+            (2, Phase::Mission, 0.2),
+        ] {
+            r.estimates.push(EstimateSample {
+                t_s: 1.0,
+                drone,
+                source: LoadPoseEstimate::SOURCE_FILTER,
+                phase: Some(phase),
+                estimate_ned_m: [0.0; 3],
+                truth_ned_m: [0.0; 3],
+                position_error_m: err,
+                attitude_error_deg: 1.0,
+            });
+        }
+        // Tensioning is not scored.
+        let (m, deg, n) = r.estimate_rms(Some(2));
+        assert_eq!(n, 1);
+        assert!((m.unwrap() - 0.2).abs() < 1e-12 && (deg.unwrap() - 1.0).abs() < 1e-12);
+        assert_eq!(r.estimate_rms(None).2, 2);
+        assert_eq!(r.estimate_rms(Some(3)), (None, None, 0));
+    }
+
+    #[test]
+    fn load_height_is_up_from_the_ground_and_lift_up_from_the_start() {
+        let mut r = Recorder::new(1);
+        assert_eq!(r.max_load_lift_m(), 0.0);
+        for (k, z) in [-0.1, -1.3, -0.12].into_iter().enumerate() {
+            r.truth(k as f64, truth(k as u64 * 1_000_000, [0.0, 0.0, z], [0.0; 3]));
+        }
+        let h: Vec<LoadHeight> = r.load_heights().collect();
+        assert_eq!(h.len(), 3);
+        assert!((h[1].t_s - 1.0).abs() < 1e-12);
+        assert!((h[1].height_m - 1.3).abs() < 1e-12 && (h[1].lift_m - 1.2).abs() < 1e-12);
+        assert!(h[0].lift_m.abs() < 1e-12);
+        let last = r.load_heights().next_back().unwrap();
+        assert!((last.height_m - 0.12).abs() < 1e-12 && (last.lift_m - 0.02).abs() < 1e-12);
+        assert!((r.max_load_lift_m() - 1.2).abs() < 1e-12);
     }
 
     #[test]

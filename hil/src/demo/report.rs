@@ -6,7 +6,8 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::record::{self, PhaseEntry, rms};
+use super::daemons::Usage;
+use super::record::{self, PhaseEntry};
 use super::{FaultRecord, Flight};
 use slung_firmware::Phase;
 
@@ -18,9 +19,8 @@ pub const MIN_LIFT_M: f64 = 1.0;
 #[derive(Debug, Clone, Serialize)]
 pub struct DaemonSummary {
     pub drone: u8,
-    pub cpu_percent: f64,
-    pub max_rss_mb: f64,
-    pub sampled_s: f64,
+    #[serde(flatten)]
+    pub usage: Usage,
     /// Exit code; null if killed by a signal.
     pub exit_code: Option<i32>,
     pub killed_by_demo: bool,
@@ -77,7 +77,8 @@ pub struct TrajectorySummary {
     pub tension_rate_m_s: f64,
 }
 
-fn round(v: f64, digits: i32) -> f64 {
+/// `v` to `digits` decimals, as the summary shows figures.
+pub fn round(v: f64, digits: i32) -> f64 {
     let k = 10f64.powi(digits);
     (v * k).round() / k
 }
@@ -85,7 +86,6 @@ fn round(v: f64, digits: i32) -> f64 {
 pub fn summary(f: &Flight, out: &Path) -> Summary {
     let rec = &f.recorder;
     let last = rec.truth.last().map(|(_, t)| t);
-    let first = rec.truth.first().map(|(_, t)| t);
     let mut failures = Vec::new();
     let killed: Vec<u8> = f
         .faults
@@ -93,7 +93,7 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
         .filter(|r| r.fault.kind == super::fault::FaultKind::KillDaemon && r.struck_at_s.is_some())
         .map(|r| r.fault.drone)
         .collect();
-    let drone_summaries: Vec<DroneSummary> = (1..=f.drones)
+    let drone_summaries: Vec<DroneSummary> = (1..=f.plan.drones)
         .map(|d| {
             let t = last.and_then(|t| t.drones.iter().find(|x| x.vehicle == d));
             DroneSummary {
@@ -102,12 +102,8 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
                 all_phases_in_order: rec.reached_in_order(d, &record::MISSION_ORDER),
                 landed: t.is_some_and(|t| t.landed),
                 disarmed: t.is_some_and(|t| !t.armed),
-                formation_rms_m: rms(rec.formation.iter().filter(|s| s.drone == d).map(|s| s.error_m)),
-                load_estimate_rms_m: rms(rec
-                    .estimates
-                    .iter()
-                    .filter(|s| s.drone == d && s.phase.is_some_and(record::scored))
-                    .map(|s| s.position_error_m)),
+                formation_rms_m: rec.formation_rms_m(Some(d), None),
+                load_estimate_rms_m: rec.estimate_rms(Some(d)).0,
             }
         })
         .collect();
@@ -130,25 +126,21 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
     if laps < 0.9 * f.plan.laps {
         failures.push(format!("load flew {laps:.2} laps of {}", f.plan.laps));
     }
-    let load_set_down = match (first, last) {
-        (Some(a), Some(b)) => (a.load.position_ned_m[2] - b.load.position_ned_m[2]).abs() < SET_DOWN_TOLERANCE_M,
-        _ => false,
-    };
+    let load_set_down = rec
+        .load_heights()
+        .next_back()
+        .is_some_and(|h| h.lift_m.abs() < SET_DOWN_TOLERANCE_M);
     if !load_set_down {
         failures.push("the load is not back on the ground".into());
     }
     if f.timed_out {
         failures.push("timed out".into());
     }
-    let max_height = rec
-        .truth
-        .iter()
-        .map(|(_, t)| -t.load.position_ned_m[2])
-        .fold(f64::NEG_INFINITY, f64::max);
-    let (est_m, est_deg, est_n) = rec.estimate_rms();
+    let max_height = rec.load_heights().map(|h| h.height_m).fold(f64::NEG_INFINITY, f64::max);
+    let (est_m, est_deg, est_n) = rec.estimate_rms(None);
     let mut by_phase = BTreeMap::new();
     for p in Phase::ALL.into_iter().filter(|p| record::scored(*p)) {
-        if let Some(v) = rec.formation_rms_m(Some(p)) {
+        if let Some(v) = rec.formation_rms_m(None, Some(p)) {
             by_phase.insert(p, round(v, 4));
         }
     }
@@ -158,9 +150,7 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
         .enumerate()
         .map(|(k, u)| DaemonSummary {
             drone: (k + 1) as u8,
-            cpu_percent: round(u.cpu_percent, 2),
-            max_rss_mb: round(u.max_rss_mb, 2),
-            sampled_s: round(u.sampled_s, 1),
+            usage: *u,
             exit_code: f.daemon_exits.get(k).copied().flatten(),
             killed_by_demo: killed.contains(&((k + 1) as u8)),
         })
@@ -175,11 +165,11 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
         completed: failures.is_empty(),
         phases: phases_in_order.iter().map(|(p, _)| *p).collect(),
         duration_s: round(f.duration_s, 2),
-        formation_rms_m: rec.formation_rms_m(None).map(|v| round(v, 4)),
+        formation_rms_m: rec.formation_rms_m(None, None).map(|v| round(v, 4)),
         load_estimate_rms_m: est_m.map(|v| round(v, 4)),
         load_estimate_rms_deg: est_deg.map(|v| round(v, 3)),
         failures,
-        drones: f.drones,
+        drones: f.plan.drones,
         phase_first_reached_s: phases_in_order.iter().map(|(p, t)| (*p, round(*t, 2))).collect(),
         formation_rms_by_phase_m: by_phase,
         max_load_lift_m: round(lift, 3),
@@ -282,8 +272,8 @@ pub fn markdown(f: &Flight, s: &Summary, plots: &[String]) -> String {
             md,
             "| {} | {:.2} | {:.1} | {} |",
             d.drone,
-            d.cpu_percent,
-            d.max_rss_mb,
+            d.usage.cpu_percent,
+            d.usage.max_rss_mb,
             if d.killed_by_demo {
                 "killed (fault)".to_string()
             } else {

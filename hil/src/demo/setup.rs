@@ -8,7 +8,9 @@ use std::net::{Ipv4Addr, SocketAddr, TcpListener, UdpSocket};
 use std::path::Path;
 
 use anyhow::Context;
-use slung_host_sim::world::{Scenario, WorldConfig};
+use slung_firmware::daemon::BusConfig;
+use slung_firmware::daemon::config::BusMode;
+use slung_host_sim::world::{Scenario, World, WorldConfig};
 
 /// What the demo flies.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,19 +108,51 @@ impl Endpoints {
             .collect()
     }
 
-    fn bus_endpoint(port: u16) -> String {
-        format!("tcp/127.0.0.1:{port}")
+    /// The ground station's Zenoh session: its own port, connected to every daemon.
+    pub fn gcs_bus(&self) -> BusConfig {
+        loopback_peer(self.gcs_port, self.bus_ports.iter().copied())
     }
 
-    /// The ground station's `[bus]` table.
-    pub fn gcs_bus_toml(&self) -> String {
-        let connect: Vec<String> = self.bus_ports.iter().map(|p| Self::bus_endpoint(*p)).collect();
-        format!(
-            "mode = \"peer\"\nlisten = [\"{}\"]\nconnect = {}\nmulticast_scouting = false\nkey_prefix = \"slung\"\n",
-            Self::bus_endpoint(self.gcs_port),
-            toml_strings(&connect)
-        )
+    /// Daemon `drone`'s Zenoh session: its own port, connected to the other daemons (the ground
+    /// station connects to it).
+    pub fn daemon_bus(&self, drone: u8) -> BusConfig {
+        let i = usize::from(drone - 1);
+        let others = self
+            .bus_ports
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != i)
+            .map(|(_, p)| *p);
+        loopback_peer(self.bus_ports[i], others)
     }
+}
+
+/// A Zenoh peer on loopback, without multicast scouting (parallel demos must not find each other).
+fn loopback_peer(listen_port: u16, connect_ports: impl Iterator<Item = u16>) -> BusConfig {
+    let endpoint = |port: u16| format!("tcp/127.0.0.1:{port}");
+    BusConfig {
+        mode: BusMode::Peer,
+        listen: vec![endpoint(listen_port)],
+        connect: connect_ports.map(endpoint).collect(),
+        multicast_scouting: false,
+        key_prefix: "slung".to_string(),
+        zenoh_config: None,
+    }
+}
+
+/// The `[bus]` table of a daemon file (without `zenoh_config`: the demo's sessions need no file).
+fn bus_toml(bus: &BusConfig) -> String {
+    let mode = match bus.mode {
+        BusMode::Peer => "peer",
+        BusMode::Client => "client",
+    };
+    format!(
+        "[bus]\nmode = \"{mode}\"\nlisten = {}\nconnect = {}\nmulticast_scouting = {}\nkey_prefix = {:?}\n",
+        toml_strings(&bus.listen),
+        toml_strings(&bus.connect),
+        bus.multicast_scouting,
+        bus.key_prefix
+    )
 }
 
 fn toml_strings(items: &[String]) -> String {
@@ -132,26 +166,22 @@ fn toml_f64s(v: &[f64]) -> String {
 }
 
 /// Daemon `drone`'s TOML (interfaces7.md): the core flies the world's formation, the autopilot
-/// is the emulated Pixhawk on `pty_path`, Zenoh stays on loopback.
+/// is the emulated Pixhawk on `pty_path`, Zenoh stays on loopback, and the load rests where the
+/// built `world` placed it.
 pub fn daemon_toml(
     plan: &Plan,
-    world: &WorldConfig,
+    world: &World,
     drone: u8,
     pty_path: &Path,
     endpoints: &Endpoints,
     log_dir: &Path,
 ) -> String {
     let i = usize::from(drone - 1);
+    let start = world.load();
+    let (_, _, start_yaw) = start.att.euler_angles();
+    let world = world.config();
     let load = &world.load;
     let cam = &world.sensors.camera;
-    let rest_z = -load.size_m[2] / 2.0 + world.ground.compression_m;
-    let connect: Vec<String> = endpoints
-        .bus_ports
-        .iter()
-        .enumerate()
-        .filter(|(k, _)| *k != i)
-        .map(|(_, p)| Endpoints::bus_endpoint(*p))
-        .collect();
     let mut s = String::new();
     // `write!` into a String cannot fail.
     let _ = write!(
@@ -160,13 +190,12 @@ pub fn daemon_toml(
          [core]\ndrone_id = {drone}\ndrones = {n}\n\n\
          [core.formation]\nradius_m = {r:?}\ncable_length_m = {l:?}\nattach_radius_m = {ra:?}\nload_attach_z_m = {az:?}\n\
          drone_attach_z_m = {dz:?}\nload_mass_kg = {mass:?}\ndrone_mass_kg = {drone_mass:?}\n\n\
-         [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [0.0, 0.0]\n\
-         load_start_yaw_rad = 0.0\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
+         [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [{x0:?}, {y0:?}]\n\
+         load_start_yaw_rad = {yaw0:?}\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
          [core.trajectory]\nkind = \"circle\"\nradius_m = {cr:?}\nspeed_m_s = {cv:?}\nduration_s = {cd:?}\n\n\
          [core.safety]\npeer_lost_land_after_s = {pl:?}\n\n\
          [autopilot]\nconnection = \"serial:{pty}:921600\"\n\n\
-         [bus]\nmode = \"peer\"\nlisten = [\"{listen}\"]\nconnect = {connect}\nmulticast_scouting = false\n\
-         key_prefix = \"slung\"\n\n\
+         {bus}\n\
          [camera]\nlisten = \"udp:127.0.0.1:{cport}\"\nfx_px = {fx:?}\nfy_px = {fy:?}\ncx_px = {cx:?}\ncy_px = {cy:?}\n\
          width_px = {w:?}\nheight_px = {h:?}\ntilt_deg = {tilt:?}\nposition_frd_m = {cpos}\nmarker_size_m = {ms:?}\n\n\
          [estimator]\nload_inertia_kg_m2 = {inertia}\nmarker_height_m = {marker_h:?}\n\n\
@@ -179,7 +208,10 @@ pub fn daemon_toml(
         ra = load.attach_radius_m as f32,
         az = load.attach_z_m as f32,
         dz = world.drone_attach_frd_m[2] as f32,
-        rest_z = rest_z as f32,
+        rest_z = start.pos_ned_m.z as f32,
+        x0 = start.pos_ned_m.x as f32,
+        y0 = start.pos_ned_m.y as f32,
+        yaw0 = start_yaw as f32,
         th = plan.takeoff_height_m as f32,
         rate = plan.tension_rate_m_s as f32,
         cr = plan.circle_radius_m as f32,
@@ -187,8 +219,7 @@ pub fn daemon_toml(
         cd = plan.circle_duration_s() as f32,
         pl = plan.peer_lost_land_after_s as f32,
         pty = pty_path.display(),
-        listen = Endpoints::bus_endpoint(endpoints.bus_ports[i]),
-        connect = toml_strings(&connect),
+        bus = bus_toml(&endpoints.daemon_bus(drone)),
         cport = endpoints.camera_ports[i],
         fx = cam.fx_px,
         fy = cam.fy_px,
@@ -214,11 +245,10 @@ mod tests {
     use super::*;
     use slung_firmware::daemon::DaemonConfig;
     use slung_firmware::formation::Formation;
-    use slung_host_sim::world::World;
 
-    fn configs() -> (Plan, WorldConfig, Vec<DaemonConfig>) {
+    fn configs() -> (Plan, World, Endpoints, Vec<DaemonConfig>) {
         let plan = Plan::thesis(3);
-        let world = plan.world().unwrap();
+        let world = World::new(plan.world().unwrap()).unwrap();
         let endpoints = Endpoints::allocate(3).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let daemons = (1..=3)
@@ -229,13 +259,12 @@ mod tests {
                 DaemonConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
             })
             .collect();
-        (plan, world, daemons)
+        (plan, world, endpoints, daemons)
     }
 
     #[test]
     fn generated_configs_validate_and_put_each_drone_in_its_slot() {
-        let (_, world_cfg, daemons) = configs();
-        let world = World::new(world_cfg).unwrap();
+        let (_, world, _, daemons) = configs();
         for (k, d) in daemons.iter().enumerate() {
             assert_eq!(usize::from(d.core.drone_id), k + 1);
             let f = Formation::new(&d.core.formation, d.core.drones);
@@ -251,12 +280,22 @@ mod tests {
             // The drone stands where the core expects its slot: straight under it.
             let p = world.drone(k).pos_ned_m;
             assert!((p.x - off.x).abs() < 1e-9 && (p.y - off.y).abs() < 1e-9);
+            // The load rests where the core expects it: on the ground, under the formation.
+            let m = &d.core.mission;
+            let load = world.load().pos_ned_m;
+            assert_eq!(m.load_rest_z_m, load.z as f32);
+            assert_eq!(m.load_start_ned_m, Some([load.x as f32, load.y as f32]));
+            assert_eq!(m.load_start_yaw_rad.map(f32::abs), Some(0.0));
         }
+        let cfg = world.config();
+        let resting = -cfg.load.size_m[2] / 2.0 + cfg.ground.compression_m;
+        assert!((world.load().pos_ned_m.z - resting).abs() < 1e-12);
     }
 
     #[test]
     fn daemon_camera_is_the_worlds_camera() {
-        let (_, world, daemons) = configs();
+        let (_, world, _, daemons) = configs();
+        let world = world.config();
         let cam = &world.sensors.camera;
         for d in &daemons {
             let c = d.camera.as_ref().expect("every demo daemon has a camera");
@@ -275,7 +314,8 @@ mod tests {
 
     #[test]
     fn daemon_load_model_is_the_worlds_load() {
-        let (_, world, daemons) = configs();
+        let (_, world, _, daemons) = configs();
+        let world = world.config();
         let marker = world.load.marker_corners_frd();
         for d in &daemons {
             assert_eq!(
@@ -294,7 +334,7 @@ mod tests {
 
     #[test]
     fn each_daemon_listens_on_its_own_port_and_connects_to_the_others() {
-        let (_, _, daemons) = configs();
+        let (_, _, endpoints, daemons) = configs();
         for (k, d) in daemons.iter().enumerate() {
             assert_eq!(d.bus.listen.len(), 1);
             assert_eq!(d.bus.connect.len(), 2);
@@ -302,6 +342,23 @@ mod tests {
             for (j, other) in daemons.iter().enumerate() {
                 assert_eq!(d.bus.connect.contains(&other.bus.listen[0]), j != k);
             }
+            // The written table reads back as the session the demo meant.
+            assert_eq!(d.bus, endpoints.daemon_bus(d.core.drone_id));
+        }
+    }
+
+    #[test]
+    fn ground_station_listens_on_its_own_port_and_connects_to_every_daemon() {
+        let (_, _, endpoints, daemons) = configs();
+        let gcs = endpoints.gcs_bus();
+        assert_eq!(gcs.mode, BusMode::Peer);
+        assert_eq!(gcs.listen, [format!("tcp/127.0.0.1:{}", endpoints.gcs_port)]);
+        assert!(!gcs.multicast_scouting);
+        assert_eq!(gcs.key_prefix, daemons[0].bus.key_prefix);
+        assert_eq!(gcs.connect.len(), daemons.len());
+        for d in &daemons {
+            assert!(gcs.connect.contains(&d.bus.listen[0]));
+            assert!(!d.bus.listen.contains(&gcs.listen[0]));
         }
     }
 }

@@ -135,6 +135,11 @@ impl<S: ByteSink> UlogWriter<S> {
         self.sink
     }
 
+    /// The sink, e.g. to drain a buffer into a file between messages.
+    pub fn sink_mut(&mut self) -> &mut S {
+        &mut self.sink
+    }
+
     /// `B`: flag bits; write it first after the header. Appended offsets are honoured by readers
     /// only when `incompat[0]` has [`INCOMPAT_DATA_APPENDED`](super::INCOMPAT_DATA_APPENDED).
     pub fn flag_bits(

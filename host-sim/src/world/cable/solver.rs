@@ -135,12 +135,69 @@ fn spd_solve(n: usize, a: &mut [f64], b: &mut [f64], x: &mut [f64]) {
     }
 }
 
+impl Segment {
+    /// The active-set rule for the violation just measured into `stretch_m`. A segment that was
+    /// taut last step stays in the system while it is within a hair (`near_m` < 0) of its length:
+    /// its multiplier then settles it, instead of the active set flickering between iterations
+    /// (the chain's light nodes make that costly).
+    #[inline]
+    fn update_active(&mut self, near_m: f64) {
+        let near = self.stretch_m > near_m && self.taut_prev;
+        self.active = self.base_diag > 1e-12 && (self.stretch_m > 0.0 || self.lambda < 0.0 || near);
+    }
+
+    /// Adds the increment `dl` to the multiplier, clamped to tension only (the accumulated
+    /// multiplier stays <= 0); keeps and returns the increment actually taken.
+    #[inline]
+    fn accumulate(&mut self, dl: f64) -> f64 {
+        let new = (self.lambda + dl).min(0.0);
+        self.dlambda = new - self.lambda;
+        self.lambda = new;
+        self.dlambda
+    }
+}
+
+/// Each cable's index, segments (`k` of them), drone and load attachment point (FRD).
+#[inline]
+fn per_cable<'a>(
+    segs: &'a mut [Segment],
+    k: usize,
+    drones: &'a [RigidBody],
+    load_attach_frd: &'a [V3],
+) -> impl Iterator<Item = (usize, &'a mut [Segment], &'a RigidBody, &'a V3)> {
+    segs.chunks_exact_mut(k)
+        .zip(drones)
+        .zip(load_attach_frd)
+        .enumerate()
+        .map(|(c, ((segs, drone), attach))| (c, segs, drone, attach))
+}
+
+/// The load's coupling of the last segments of different cables (the off-diagonal of the Schur
+/// complement on the load), from the directions and load lever terms of the linearisation; `segs`
+/// holds `k` segments per cable.
+#[inline(always)]
+fn schur_base(sc: &mut Scratch, segs: &[Segment], n: usize, k: usize, load_inv_m: f64) {
+    let km1 = k - 1;
+    for c in 0..n {
+        let nc = segs[c * k + km1].dir;
+        let rn1 = sc.rn_load[c];
+        for c2 in 0..n {
+            let nc2 = segs[c2 * k + km1].dir;
+            sc.base_s[c * n + c2] = if c == c2 {
+                0.0
+            } else {
+                load_inv_m * nc.dot(&nc2) + rn1.dot(&sc.irn_load[c2])
+            };
+        }
+    }
+}
+
 impl Cables {
-    /// Projects drones, nodes and load onto the cable constraints (`iterations` quasi-Newton steps).
+    /// Projects drones, nodes and load onto the cable constraints (`iterations` Gauss-Newton steps).
     ///
-    /// Directions, lever arms and inertias are those at the start of the step (SHAKE); only the
-    /// violations are re-evaluated each iteration. That keeps the matrix symmetric and the scheme
-    /// symplectic, so an undamped system keeps its energy.
+    /// Chains re-linearise at every iterate (PBD): SHAKE (see [`Cables::solve_single`]) is only
+    /// conditionally stable for the transverse waves of light nodes under tension, projection at
+    /// the current iterate is unconditionally stable at the price of some numerical damping.
     pub(crate) fn solve(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64, iterations: usize) {
         if self.k == 1 {
             self.solve_single(drones, load, dt_s, iterations);
@@ -148,13 +205,7 @@ impl Cables {
         }
         let (n, k) = (self.n, self.k);
         let alpha_t = self.compliance / (dt_s * dt_s);
-        let w_node = if k > 1 { 1.0 / self.node_mass_kg } else { 0.0 };
-        // Single-segment cables linearise once at the start of the step (SHAKE: symplectic, keeps
-        // the energy of an undamped system). Chains re-linearise at every iterate (PBD): SHAKE is only
-        // conditionally stable for the transverse waves of light nodes under tension, projection at
-        // the current iterate is unconditionally stable at the price of some numerical damping.
-        let shake = k == 1;
-        self.linearize(drones, load, alpha_t, w_node, shake);
+        let w_node = 1.0 / self.node_mass_kg;
         let coupled = !load.held && n > 1;
         // Every step starts from zero multipliers. (Warm-starting chains from the last step's
         // tensions converges faster in steady flight but diverges after snaps on light chains.)
@@ -163,43 +214,12 @@ impl Cables {
         }
         let km1 = k - 1;
         let near_m = -1e-3 * self.seg_len_m;
-        for iteration in 0..iterations {
-            if !shake && iteration > 0 {
-                self.linearize(drones, load, alpha_t, w_node, false);
-            }
-            let cables = self
-                .segs
-                .chunks_exact_mut(k)
-                .zip(drones.iter())
-                .zip(&self.load_attach_frd);
-            for (c, ((segs, drone), load_attach)) in cables.enumerate() {
-                let nodes = &self.p_pos[c * km1..(c + 1) * km1];
-                // Violations at the current iterate and the active set. Chains linearise at the
-                // current iterate, which has just measured them.
-                let measured = !shake;
-                let (mut a, last_point) = if measured {
-                    (V3::zeros(), V3::zeros())
-                } else {
-                    (
-                        drone.corrected_offset(&self.drone_attach_frd).1,
-                        load.corrected_offset(load_attach).1,
-                    )
-                };
-                for (s, seg) in segs.iter_mut().enumerate() {
-                    let cval = if measured {
-                        seg.stretch_m
-                    } else {
-                        let b = if s == km1 { last_point } else { nodes[s] };
-                        let cval = (b - a).norm() - self.seg_len_m;
-                        a = b;
-                        seg.stretch_m = cval;
-                        cval
-                    };
-                    // A segment that was taut last step stays in the system while it is within a
-                    // hair of its length: its multiplier then settles it, instead of the active set
-                    // flickering between iterations (the chain's light nodes make that costly).
-                    let near = cval > near_m && seg.taut_prev;
-                    seg.active = seg.base_diag > 1e-12 && (cval > 0.0 || seg.lambda < 0.0 || near);
+        for _ in 0..iterations {
+            // Linearising at the current iterate also measures its violations.
+            self.linearize(drones, load, alpha_t, w_node);
+            for segs in self.segs.chunks_exact_mut(k) {
+                for seg in segs.iter_mut() {
+                    seg.update_active(near_m);
                 }
                 // Thomas algorithm for the right-hand side (y) and the unit last row (z). Inactive
                 // rows are identity rows with a zero right-hand side and no coupling.
@@ -273,40 +293,29 @@ impl Cables {
                     0.0
                 };
                 for seg in segs.iter_mut() {
-                    let dl = if seg.active { seg.y - seg.z * sigma } else { 0.0 };
-                    // Tension only: the accumulated multiplier stays <= 0.
-                    let new = (seg.lambda + dl).min(0.0);
-                    seg.dlambda = new - seg.lambda;
-                    seg.lambda = new;
+                    seg.accumulate(if seg.active { seg.y - seg.z * sigma } else { 0.0 });
                 }
             }
             self.apply(drones, load, w_node);
         }
-        for seg in &mut self.segs {
-            seg.taut_prev = seg.lambda < 0.0;
-        }
-        for d in drones.iter_mut() {
-            d.commit();
-        }
-        load.commit();
+        self.finish_step(drones, load);
     }
 
     /// [`Cables::solve`] for single-segment cables (`taut`, `elastic`): the system is the N x N
-    /// matrix on the N multipliers itself (no nodes, no Thomas sweeps), linearised once at the start
-    /// of the step (SHAKE) with every lever-arm product kept for the corrections.
+    /// matrix on the N multipliers itself (no nodes, no Thomas sweeps), with every lever-arm
+    /// product kept for the corrections.
+    ///
+    /// Directions, lever arms and inertias are those at the start of the step (SHAKE); only the
+    /// violations are re-evaluated each iteration. That keeps the matrix symmetric and the scheme
+    /// symplectic, so an undamped system keeps its energy.
     fn solve_single(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64, iterations: usize) {
         let n = self.n;
         let alpha_t = self.compliance / (dt_s * dt_s);
         let load_inv_i = load.prev_inv_inertia_world;
         let load_inv_m = load.inv_mass();
         let sc = &mut self.scratch;
-        let segs = &mut self.segs[..n];
-        for (c, ((seg, drone), attach)) in segs
-            .iter_mut()
-            .zip(drones.iter())
-            .zip(&self.load_attach_frd)
-            .enumerate()
-        {
+        for (c, segs, drone, attach) in per_cable(&mut self.segs, 1, drones, &self.load_attach_frd) {
+            let seg = &mut segs[0];
             let r_d = drone.prev_rot * self.drone_attach_frd;
             let r_l = load.prev_rot * attach;
             let d = (load.prev_pos + r_l) - (drone.prev_pos + r_d);
@@ -338,29 +347,25 @@ impl Cables {
         }
         let coupled = !load.held && n > 1;
         if coupled {
-            for c in 0..n {
-                for c2 in 0..n {
-                    sc.base_s[c * n + c2] = if c == c2 {
-                        0.0
-                    } else {
-                        load_inv_m * segs[c].dir.dot(&segs[c2].dir) + sc.rn_load[c].dot(&sc.irn_load[c2])
-                    };
-                }
-            }
+            schur_base(&mut self.scratch, &self.segs[..n], n, 1, load_inv_m);
         }
         let near_m = -1e-3 * self.seg_len_m;
+        let sc = &mut self.scratch;
         for _ in 0..iterations {
             // Violations at the current iterate, the active set and the right-hand side.
-            for (c, (seg, drone)) in segs.iter_mut().zip(drones.iter()).enumerate() {
+            for (c, segs, drone, attach) in per_cable(&mut self.segs, 1, drones, &self.load_attach_frd) {
+                let seg = &mut segs[0];
                 let a = drone.corrected_offset(&self.drone_attach_frd).1;
-                let b = load.corrected_offset(&self.load_attach_frd[c]).1;
-                let cval = (b - a).norm() - self.seg_len_m;
-                seg.stretch_m = cval;
-                // As for chains: a segment taut last step stays in while within a hair of its length.
-                let near = cval > near_m && seg.taut_prev;
-                seg.active = seg.base_diag > 1e-12 && (cval > 0.0 || seg.lambda < 0.0 || near);
-                sc.b[c] = if seg.active { -cval - alpha_t * seg.lambda } else { 0.0 };
+                let b = load.corrected_offset(attach).1;
+                seg.stretch_m = (b - a).norm() - self.seg_len_m;
+                seg.update_active(near_m);
+                sc.b[c] = if seg.active {
+                    -seg.stretch_m - alpha_t * seg.lambda
+                } else {
+                    0.0
+                };
             }
+            let segs = &mut self.segs[..n];
             if coupled {
                 // Inactive rows are identity rows with a zero right-hand side and no coupling.
                 for c in 0..n {
@@ -384,12 +389,7 @@ impl Cables {
             let mut load_dx = V3::zeros();
             let mut load_dth = V3::zeros();
             for (c, (seg, drone)) in segs.iter_mut().zip(drones.iter_mut()).enumerate() {
-                let dl = if seg.active { sc.x[c] } else { 0.0 };
-                // Tension only: the accumulated multiplier stays <= 0.
-                let new = (seg.lambda + dl).min(0.0);
-                let dl = new - seg.lambda;
-                seg.dlambda = dl;
-                seg.lambda = new;
+                let dl = seg.accumulate(if seg.active { sc.x[c] } else { 0.0 });
                 if dl == 0.0 {
                     continue;
                 }
@@ -404,42 +404,20 @@ impl Cables {
                 load.apply_correction(&load_dx, &load_dth);
             }
         }
-        for seg in segs.iter_mut() {
-            seg.taut_prev = seg.lambda < 0.0;
-        }
-        for d in drones.iter_mut() {
-            d.commit();
-        }
-        load.commit();
+        self.finish_step(drones, load);
     }
 
-    /// Directions, lever arms and the constant parts of the system matrix, at the start of the step
-    /// (`at_start`) or at the current iterate.
-    fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64, at_start: bool) {
-        let (n, k) = (self.n, self.k);
-        let km1 = k - 1;
-        // Lever arm and attachment position at the start of the step or at the current iterate.
-        let frames = |b: &RigidBody, attach: &V3| {
-            if at_start {
-                let r = b.prev_rot * attach;
-                (r, b.prev_pos + r)
-            } else {
-                b.corrected_offset(attach)
-            }
-        };
+    /// Directions, lever arms, violations and the constant parts of the system matrix of a chain,
+    /// at the current iterate.
+    fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64) {
+        let km1 = self.k - 1;
         let load_inv_i = load.prev_inv_inertia_world;
         let load_inv_m = load.inv_mass();
-        let nodes_all = if at_start { &self.p_prev } else { &self.p_pos };
         let sc = &mut self.scratch;
-        let cables = self
-            .segs
-            .chunks_exact_mut(k)
-            .zip(drones.iter())
-            .zip(&self.load_attach_frd);
-        for (c, ((segs, drone), load_attach)) in cables.enumerate() {
-            let nodes = &nodes_all[c * km1..(c + 1) * km1];
-            let (r_d, mut a) = frames(drone, &self.drone_attach_frd);
-            let (r_l, load_point) = frames(load, load_attach);
+        for (c, segs, drone, load_attach) in per_cable(&mut self.segs, self.k, drones, &self.load_attach_frd) {
+            let nodes = &self.p_pos[c * km1..(c + 1) * km1];
+            let (r_d, mut a) = drone.corrected_offset(&self.drone_attach_frd);
+            let (r_l, load_point) = load.corrected_offset(load_attach);
             sc.r_drone[c] = r_d;
             sc.r_load[c] = r_l;
             let mut last_ok = false;
@@ -447,9 +425,7 @@ impl Cables {
                 let b = if s == km1 { load_point } else { nodes[s] };
                 let d = b - a;
                 let len = d.norm();
-                if !at_start {
-                    seg.stretch_m = len - self.seg_len_m;
-                }
+                seg.stretch_m = len - self.seg_len_m;
                 if len > 1e-9 {
                     let dir = d * (1.0 / len);
                     seg.dir = dir;
@@ -482,20 +458,22 @@ impl Cables {
                 seg.base_off = -w_node * seg.dir.dot(&next_dir);
             }
         }
-        if !load.held && n > 1 {
-            for c in 0..n {
-                let nc = self.segs[c * k + km1].dir;
-                let rn1 = sc.rn_load[c];
-                for c2 in 0..n {
-                    let nc2 = self.segs[c2 * k + km1].dir;
-                    sc.base_s[c * n + c2] = if c == c2 {
-                        0.0
-                    } else {
-                        load_inv_m * nc.dot(&nc2) + rn1.dot(&sc.irn_load[c2])
-                    };
-                }
-            }
+        if !load.held && self.n > 1 {
+            schur_base(sc, &self.segs, self.n, self.k, load_inv_m);
         }
+    }
+
+    /// Closes a step: remembers which segments ended taut (the active-set rule's hysteresis) and
+    /// folds the corrections into the bodies.
+    #[inline]
+    fn finish_step(&mut self, drones: &mut [RigidBody], load: &mut RigidBody) {
+        for seg in &mut self.segs {
+            seg.taut_prev = seg.lambda < 0.0;
+        }
+        for d in drones.iter_mut() {
+            d.commit();
+        }
+        load.commit();
     }
 
     /// Moves bodies and nodes by the multiplier increments of the last solve.
