@@ -544,7 +544,11 @@ impl Core {
                     FlightPhase::PHASE_HOVER | FlightPhase::PHASE_MISSION | FlightPhase::PHASE_LOWERING
                 )
         });
-        let mission_wanted = self.requests.mission || self.peers.any_in_phase(now_us, FlightPhase::PHASE_MISSION);
+        // A peer's Mission carries along a drone that missed the command, but not one that has just
+        // flown it: peers finish a tick or a status apart, and rejoining would restart the path.
+        let mission_flown = self.ready & PeerStatus::READY_MISSION_DONE != 0;
+        let mission_wanted =
+            self.requests.mission || (!mission_flown && self.peers.any_in_phase(now_us, FlightPhase::PHASE_MISSION));
         g.mission_go = mission_wanted && peers_carrying && self.ready & PeerStatus::READY_TENSIONED != 0;
         g.mission_over = self.trajectory.is_done() || self.requests.stop_mission;
 

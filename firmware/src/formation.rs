@@ -68,6 +68,9 @@ pub struct Formation {
     /// Horizontal acceleration that cancels one cable's nominal inward pull on its drone, per unit
     /// of carried load (outward, in the load frame's radial direction); 0 when switched off.
     pull_accel_m_s2: f32,
+    /// Per unit of the load's horizontal acceleration: how much of it one drone's cable pull
+    /// passes on to that drone (2 m_L / (n m_d), from the least-norm tension split); 0 when off.
+    inertial_share: f32,
 }
 
 /// Wraps an angle to (-pi, pi].
@@ -98,15 +101,28 @@ impl Formation {
             slot0_angle_rad: config.slot0_angle_rad,
             drone_z_m: config.load_attach_z_m - cable_height_m - config.drone_attach_z_m,
             pull_accel_m_s2,
+            inertial_share: if config.cable_feedforward {
+                2.0 * config.load_mass_kg / (n * config.drone_mass_kg)
+            } else {
+                0.0
+            },
         }
     }
 
     /// The acceleration feed-forward (world frame) that cancels drone `slot`'s cable pull when the
     /// cables carry `carried` (0..=1) of the load's weight: outward from the load's axis.
+    ///
+    /// The load's horizontal acceleration `a` needs a horizontal cable force m_L a. With n cables
+    /// evenly spaced at one angle, the least-norm split of the tensions changes cable i's by
+    /// (2 / (n sin θ)) e_i · m_L a, with e_i its radial direction; its horizontal part on the drone
+    /// is then (2 / n) (e_i · m_L a) e_i, whatever the cable angle θ. The vertical part is left to
+    /// PX4's hover-thrust estimate, which learns the load's weight.
     pub fn cable_pull_feedforward(&self, load: &LoadReference, slot: u8, carried: f32) -> Vector3<f32> {
         let phi = self.slot_angle_rad(slot) + load.yaw_rad;
         let (s, c) = libm::sincosf(phi);
-        Vector3::new(c, s, 0.0) * (self.pull_accel_m_s2 * carried.clamp(0.0, 1.0))
+        let radial = Vector3::new(c, s, 0.0);
+        let inertial = self.inertial_share * radial.dot(&load.acceleration_ned);
+        radial * ((self.pull_accel_m_s2 + inertial) * carried.clamp(0.0, 1.0))
     }
 
     pub fn drones(&self) -> u8 {
@@ -225,6 +241,21 @@ mod tests {
         let turned = LoadReference::at_rest(Vector3::new(0.0, 0.0, -1.0), PI / 2.0);
         let a = f.cable_pull_feedforward(&turned, 0, 1.0);
         assert!(close(a.x, 0.0) && close(a.y, expected), "{a:?}");
+        // The load accelerating north at 1 m/s^2: slot 0 (north of it) is pulled back south by
+        // 2/3 of m_L a over its mass, so it pushes north the more; slot 1 (at 120 deg) a quarter
+        // of that, and it is radial.
+        let mut moving = load;
+        moving.acceleration_ned = Vector3::new(1.0, 0.0, 0.0);
+        let share = 2.0 * 1.62 / (3.0 * 2.0);
+        let a0 = f.cable_pull_feedforward(&moving, 0, 1.0);
+        assert!(close(a0.x, expected + share) && close(a0.y, 0.0), "{a0:?}");
+        let a1 = f.cable_pull_feedforward(&moving, 1, 1.0);
+        let e1 = Vector3::new(-0.5, 0.866_025_4, 0.0);
+        assert!(close((a1 - e1 * (expected - 0.5 * share)).norm(), 0.0), "{a1:?}");
+        // Summed over the drones (times their mass), the feed-forwards make up m_L a: the static
+        // parts cancel.
+        let total: Vector3<f32> = (0..3).map(|k| f.cable_pull_feedforward(&moving, k, 1.0) * 2.0).sum();
+        assert!(close(total.x, 1.62) && close(total.y, 0.0), "{total:?}");
         let off = Formation::new(
             &FormationConfig {
                 cable_feedforward: false,

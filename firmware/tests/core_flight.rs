@@ -35,6 +35,23 @@ fn three_drones_fly_the_whole_mission_in_phase_order() {
 }
 
 #[test]
+fn a_drone_that_finishes_first_stays_in_hover_while_late_peers_finish() {
+    let mut f = Fleet::new(3);
+    assert!(f.fly_to_hover());
+    // Only drone 1 hears the command; the others join through its status, later.
+    let _ = f.ground[0].push(GroundCommand::Mission);
+    assert!(f.run_until(Phase::Mission, 1.0));
+    assert!(f.run_until(Phase::Hover, 30.0), "trajectory done");
+    // Long enough for any rejoin to show.
+    f.run(5.0);
+    for i in 0..3 {
+        let missions = f.phases[i].iter().filter(|p| **p == Phase::Mission).count();
+        assert_eq!(missions, 1, "drone {} phases {:?}", i + 1, f.phases[i]);
+        assert_eq!(f.cores[i].phase(), Phase::Hover);
+    }
+}
+
+#[test]
 fn formation_holds_its_shape_around_a_shared_load_reference_in_the_mission() {
     let mut f = Fleet::new(3);
     assert!(f.fly_to_hover());

@@ -30,17 +30,24 @@ fn ignore_bits(values: [f32; 3], controlled: bool, bits: [Mask; 3]) -> Mask {
         .fold(Mask::empty(), |mask, (_, bit)| mask | bit)
 }
 
-/// The SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) that commands this setpoint: NaN fields
-/// and the fields of controls the mode leaves off are marked ignored, as PX4 reads them.
+/// The SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) that commands this setpoint.
+///
+/// The mode names the highest-order quantity controlled; as in PX4's offboard mode, finite
+/// lower-order fields ride along as feed-forward (position control uses the velocity and
+/// acceleration given, velocity control the acceleration). NaN fields, and fields of an order
+/// above the mode's, are marked ignored. Dropping the feed-forward would leave position control
+/// alone, lagging a moving setpoint by 1 / MPC_XY_P (about a second).
 pub fn setpoint_to_mavlink(
     setpoint: &TrajectorySetpoint,
     mode: &OffboardControlMode,
     target_system: u8,
     target_component: u8,
 ) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
+    let velocity_used = mode.position || mode.velocity;
+    let acceleration_used = velocity_used || mode.acceleration;
     let mut type_mask = ignore_bits(setpoint.position, mode.position, POSITION_BITS)
-        | ignore_bits(setpoint.velocity, mode.velocity, VELOCITY_BITS)
-        | ignore_bits(setpoint.acceleration, mode.acceleration, ACCELERATION_BITS);
+        | ignore_bits(setpoint.velocity, velocity_used, VELOCITY_BITS)
+        | ignore_bits(setpoint.acceleration, acceleration_used, ACCELERATION_BITS);
     if setpoint.yaw.is_nan() {
         type_mask |= Mask::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
     }
@@ -156,6 +163,34 @@ mod tests {
         assert_eq!((back.position, back.yaw), (setpoint.position, 0.5));
         assert!(back.velocity.iter().all(|v| v.is_nan()) && back.yawspeed.is_nan());
         assert!(mode.position && !mode.velocity && !mode.acceleration);
+    }
+
+    #[test]
+    fn position_control_carries_finite_velocity_and_acceleration_as_feed_forward() {
+        let setpoint = TrajectorySetpoint {
+            position: [1.0, 2.0, -3.0],
+            velocity: [0.5, f32::NAN, 0.0],
+            acceleration: [0.1, 0.2, 0.3],
+            yaw: 0.5,
+            yawspeed: 0.1,
+            ..Default::default()
+        };
+        let message = setpoint_to_mavlink(&setpoint, &position_only(), 1, 1);
+        assert!(!message.type_mask.contains(Mask::POSITION_TARGET_TYPEMASK_VX_IGNORE));
+        assert!(message.type_mask.contains(Mask::POSITION_TARGET_TYPEMASK_VY_IGNORE));
+        let (back, mode) = setpoint_from_mavlink(&message, 0.0, 0).unwrap();
+        assert_eq!(back.velocity[0], 0.5);
+        assert!(back.velocity[1].is_nan());
+        assert_eq!(back.acceleration, [0.1, 0.2, 0.3]);
+        assert!(mode.position && mode.velocity && mode.acceleration);
+        // Velocity control: a finite position is not flown, the acceleration is feed-forward.
+        let velocity_only = OffboardControlMode {
+            velocity: true,
+            ..Default::default()
+        };
+        let (back, _) = setpoint_from_mavlink(&setpoint_to_mavlink(&setpoint, &velocity_only, 1, 1), 0.0, 0).unwrap();
+        assert!(back.position.iter().all(|p| p.is_nan()));
+        assert_eq!(back.acceleration, [0.1, 0.2, 0.3]);
     }
 
     #[test]
