@@ -591,7 +591,10 @@ impl Core {
         g.landed_disarmed = landed_disarmed;
 
         if phase == Hold {
-            let cause_cleared = !a.autopilot_link_lost && !a.peer_lost && !self.session.taken_over();
+            // Resume only once the autopilot flies our setpoints again (after a link loss PX4 may
+            // still be in its failsafe mode until OFFBOARD is granted again).
+            let cause_cleared =
+                !a.autopilot_link_lost && !a.peer_lost && !self.session.taken_over() && self.session.in_offboard();
             let restored = self.machine.reason() == FlightPhase::REASON_RC_OVERRIDE && self.session.in_offboard();
             let wants = cause_cleared && (self.requests.resume || restored);
             self.flag(PeerStatus::READY_RESUME, wants);

@@ -50,6 +50,11 @@ pub enum Event {
         nav_state: u8,
     },
     OffboardRestored,
+    /// The first status after a link silence shows the autopilot out of OFFBOARD: its own
+    /// offboard-loss failsafe, since our setpoints were not arriving. OFFBOARD is asked again.
+    FailsafeModeAfterLinkLoss {
+        nav_state: u8,
+    },
     PeerLost {
         drone_id: u8,
     },

@@ -61,6 +61,8 @@ pub struct Session {
 
     last_rx_us: Option<u64>,
     link_lost: bool,
+    /// The link went silent since the last status: a mode change it shows is PX4's doing.
+    silent_since_status: bool,
     autopilot_clock_us: Option<u64>,
     status_seen: bool,
     armed: bool,
@@ -107,6 +109,7 @@ impl Session {
             streams: o.streams.clone(),
             last_rx_us: None,
             link_lost: false,
+            silent_since_status: false,
             autopilot_clock_us: None,
             status_seen: false,
             armed: false,
@@ -219,6 +222,7 @@ impl Session {
 
     /// The autopilot's status (from HEARTBEAT over MAVLink).
     pub fn handle_status(&mut self, now_us: u64, status: &VehicleStatus, out: &mut Outputs) {
+        let after_silence = core::mem::take(&mut self.silent_since_status);
         self.heard(now_us, out);
         let was_offboard = self.in_offboard();
         self.armed = status.arming_state == VehicleStatus::ARMING_STATE_ARMED;
@@ -226,7 +230,12 @@ impl Session {
         self.status_seen = true;
         let offboard = self.in_offboard();
         let wanted_offboard = self.requested_nav == Some(VehicleStatus::NAVIGATION_STATE_OFFBOARD);
-        if was_offboard && !offboard && wanted_offboard && !self.taken {
+        if was_offboard && !offboard && wanted_offboard && !self.taken && after_silence {
+            // Not taken: the Offboard intent asks for OFFBOARD again once the stream has warmed up.
+            out.event(Event::FailsafeModeAfterLinkLoss {
+                nav_state: status.nav_state,
+            });
+        } else if was_offboard && !offboard && wanted_offboard && !self.taken {
             self.taken = true;
             self.edges.mode_taken = true;
             out.event(Event::ModeChangedExternally {
@@ -426,6 +435,7 @@ impl Session {
     ) {
         if self.last_rx_us.is_some() && !self.link_up(now_us) && !self.link_lost {
             self.link_lost = true;
+            self.silent_since_status = true;
             self.edges.link_lost = true;
             out.event(Event::AutopilotLinkLost);
         }
@@ -856,6 +866,30 @@ pub(crate) mod tests {
         r.px4.silent = false;
         r.tick(AutopilotIntent::Keep, false);
         assert!(r.session.take_edges().link_restored);
+    }
+
+    #[test]
+    fn failsafe_mode_after_a_link_loss_is_not_a_takeover_and_offboard_is_asked_again() {
+        let mut r = Rig::new();
+        r.run(3.0, AutopilotIntent::ArmAndOffboard);
+        assert!(r.session.in_offboard());
+        r.session.take_edges();
+        // The link goes silent; PX4's offboard-loss failsafe switches to Hold meanwhile.
+        r.px4.silent = true;
+        r.run(1.5, AutopilotIntent::Offboard);
+        r.px4.nav_state = VehicleStatus::NAVIGATION_STATE_AUTO_LOITER;
+        r.px4.silent = false;
+        let modes_before = r.count(VehicleCommand::VEHICLE_CMD_DO_SET_MODE);
+        r.run(2.0, AutopilotIntent::Offboard);
+        let edges = r.session.take_edges();
+        assert!(edges.link_lost && edges.link_restored && !edges.mode_taken);
+        assert!(!r.session.taken_over());
+        assert!(r.count(VehicleCommand::VEHICLE_CMD_DO_SET_MODE) > modes_before);
+        assert!(r.session.in_offboard());
+        // Without a silence, the same change is the pilot's.
+        r.px4.nav_state = VehicleStatus::NAVIGATION_STATE_POSCTL;
+        r.run(0.5, AutopilotIntent::Offboard);
+        assert!(r.session.take_edges().mode_taken && r.session.taken_over());
     }
 
     #[test]

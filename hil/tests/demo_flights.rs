@@ -1,0 +1,147 @@
+//! End-to-end: `slung-hil demo` with three emulated Pixhawks on pseudo-terminals and three daemon
+//! processes, the whole mission and the failure cases, judged from its `summary.json`.
+//!
+//! The flights run in real time, so they take turns (a shared lock) rather than share the CPU.
+//! The whole mission flies as the README's command does; the failure cases tension and lower at
+//! 0.25 m/s instead of the design's 0.05 m/s to stay short.
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::Mutex;
+
+use serde_json::Value;
+
+static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// What the failure cases add: faster tensioning and lowering.
+const QUICK: &str = "--tension-rate=0.25";
+
+/// The mission's phases, in order, as the summary names them.
+const MISSION: [&str; 9] = [
+    "Setup",
+    "Arming",
+    "TakeoffPreTension",
+    "Tensioning",
+    "Hover",
+    "Mission",
+    "Hover",
+    "Lowering",
+    "Landing",
+];
+
+/// Flies the demo with `extra` arguments; returns its summary and whether it exited 0.
+fn fly(out: &Path, extra: &[&str]) -> (Value, bool) {
+    let _turn = ONE_FLIGHT_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let status = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
+        .args(["demo", "--out"])
+        .arg(out)
+        .args(["--timeout", "150"])
+        .args(extra)
+        .status()
+        .expect("slung-hil runs");
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("the demo writes summary.json");
+    (
+        serde_json::from_str(&text).expect("summary.json is JSON"),
+        status.success(),
+    )
+}
+
+fn drone(summary: &Value, id: u64) -> &Value {
+    summary["drone_summaries"]
+        .as_array()
+        .expect("drone_summaries")
+        .iter()
+        .find(|d| d["drone"] == id)
+        .expect("every drone has a summary")
+}
+
+/// A drone's phases in the order entered.
+fn phases(summary: &Value, id: u64) -> Vec<String> {
+    drone(summary, id)["phases"]
+        .as_array()
+        .expect("phases")
+        .iter()
+        .map(|p| p["phase"].as_str().expect("phase name").to_string())
+        .collect()
+}
+
+/// `want` appears in `seen` in order (other phases may come between).
+fn in_order(seen: &[String], want: &[&str]) -> bool {
+    let mut rest = seen.iter();
+    want.iter().all(|w| rest.any(|s| s == w))
+}
+
+fn landed_and_disarmed(summary: &Value, id: u64) -> bool {
+    let d = drone(summary, id);
+    d["landed"] == true && d["disarmed"] == true
+}
+
+#[test]
+fn three_drones_fly_the_whole_mission() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, ok) = fly(dir.path(), &[]);
+    assert!(ok && s["completed"] == true, "failures: {}", s["failures"]);
+    for id in 1..=3 {
+        let seen = phases(&s, id);
+        assert!(seen.starts_with(&MISSION.map(String::from)), "drone {id}: {seen:?}");
+        assert!(landed_and_disarmed(&s, id), "drone {id}");
+    }
+    assert!(
+        s["max_load_lift_m"].as_f64().unwrap() >= 1.0,
+        "lift {}",
+        s["max_load_lift_m"]
+    );
+    assert!(s["circle_laps"].as_f64().unwrap() >= 0.95, "laps {}", s["circle_laps"]);
+    assert!(s["load_set_down"] == true);
+    let rms = s["formation_rms_m"].as_f64().unwrap();
+    assert!(rms <= 0.15, "formation RMS {rms} m");
+    for plot in ["tracks_top.png", "heights.png", "phases.png", "estimate.png"] {
+        assert!(dir.path().join(plot).is_file(), "{plot}");
+    }
+}
+
+#[test]
+fn a_killed_daemon_holds_the_others_then_they_lower_and_land() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", "kill-daemon:2@mission+3s"]);
+    // Drone 2 is left hovering under its autopilot's failsafe: the mission is not complete.
+    assert!(!ok && s["completed"] == false);
+    for id in [1, 3] {
+        let seen = phases(&s, id);
+        assert!(
+            in_order(&seen, &["Mission", "Hold", "Lowering", "Landing"]),
+            "drone {id}: {seen:?}"
+        );
+        assert!(landed_and_disarmed(&s, id), "drone {id}");
+    }
+}
+
+#[test]
+fn a_two_second_autopilot_link_cut_holds_then_the_mission_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", "cut-link:1@mission+3s:2s"]);
+    assert!(ok && s["completed"] == true, "failures: {}", s["failures"]);
+    for id in 1..=3 {
+        let seen = phases(&s, id);
+        assert!(
+            in_order(&seen, &["Mission", "Hold", "Mission", "Hover", "Lowering", "Landing"]),
+            "drone {id}: {seen:?}"
+        );
+        assert!(landed_and_disarmed(&s, id), "drone {id}");
+    }
+}
+
+#[test]
+fn an_rc_override_holds_then_the_mission_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", "rc:3@mission+3s:2s"]);
+    assert!(ok && s["completed"] == true, "failures: {}", s["failures"]);
+    for id in 1..=3 {
+        let seen = phases(&s, id);
+        assert!(
+            in_order(&seen, &["Mission", "Hold", "Mission", "Hover", "Lowering", "Landing"]),
+            "drone {id}: {seen:?}"
+        );
+        assert!(landed_and_disarmed(&s, id), "drone {id}");
+    }
+}
