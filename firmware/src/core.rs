@@ -591,10 +591,11 @@ impl Core {
         g.landed_disarmed = landed_disarmed;
 
         if phase == Hold {
-            // Resume only once the autopilot flies our setpoints again (after a link loss PX4 may
-            // still be in its failsafe mode until OFFBOARD is granted again).
-            let cause_cleared =
-                !a.autopilot_link_lost && !a.peer_lost && !self.session.taken_over() && self.session.in_offboard();
+            // A flight resumes only once the autopilot flies our setpoints again (after a link loss
+            // PX4 may still be in its failsafe mode until OFFBOARD is granted again); before
+            // takeoff, arming and OFFBOARD are what the resumed phase asks for itself.
+            let autopilot_ready = self.session.in_offboard() || matches!(self.machine.resumes(), Setup | Arming);
+            let cause_cleared = !a.autopilot_link_lost && !a.peer_lost && !self.session.taken_over() && autopilot_ready;
             let restored = self.machine.reason() == FlightPhase::REASON_RC_OVERRIDE && self.session.in_offboard();
             let wants = cause_cleared && (self.requests.resume || restored);
             self.flag(PeerStatus::READY_RESUME, wants);

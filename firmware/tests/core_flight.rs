@@ -52,6 +52,20 @@ fn a_drone_that_finishes_first_stays_in_hover_while_late_peers_finish() {
 }
 
 #[test]
+fn a_peer_lost_while_arming_holds_and_resume_still_takes_off() {
+    let mut f = Fleet::new(3);
+    f.run(0.5);
+    f.command_all(GroundCommand::Start);
+    assert!(f.run_until(Phase::Arming, 2.0));
+    f.mute[2] = true;
+    assert!(f.run_until(Phase::Hold, 5.0), "phases: {:?}", f.phases[0]);
+    f.mute[2] = false;
+    f.run(1.0);
+    f.command_all(GroundCommand::Resume);
+    assert!(f.run_until(Phase::Hover, 60.0), "phases: {:?}", f.phases[0]);
+}
+
+#[test]
 fn formation_holds_its_shape_around_a_shared_load_reference_in_the_mission() {
     let mut f = Fleet::new(3);
     assert!(f.fly_to_hover());

@@ -116,10 +116,10 @@ fn a_killed_daemon_holds_the_others_then_they_lower_and_land() {
     }
 }
 
-#[test]
-fn a_two_second_autopilot_link_cut_holds_then_the_mission_resumes() {
+/// Flies with `fault` struck mid-mission: every drone holds, then the mission resumes and completes.
+fn holds_then_resumes(fault: &str) {
     let dir = tempfile::tempdir().unwrap();
-    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", "cut-link:1@mission+3s:2s"]);
+    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", fault]);
     assert!(ok && s["completed"] == true, "failures: {}", s["failures"]);
     for id in 1..=3 {
         let seen = phases(&s, id);
@@ -132,16 +132,11 @@ fn a_two_second_autopilot_link_cut_holds_then_the_mission_resumes() {
 }
 
 #[test]
+fn a_two_second_autopilot_link_cut_holds_then_the_mission_resumes() {
+    holds_then_resumes("cut-link:1@mission+3s:2s");
+}
+
+#[test]
 fn an_rc_override_holds_then_the_mission_resumes() {
-    let dir = tempfile::tempdir().unwrap();
-    let (s, ok) = fly(dir.path(), &[QUICK, "--fault", "rc:3@mission+3s:2s"]);
-    assert!(ok && s["completed"] == true, "failures: {}", s["failures"]);
-    for id in 1..=3 {
-        let seen = phases(&s, id);
-        assert!(
-            in_order(&seen, &["Mission", "Hold", "Mission", "Hover", "Lowering", "Landing"]),
-            "drone {id}: {seen:?}"
-        );
-        assert!(landed_and_disarmed(&s, id), "drone {id}");
-    }
+    holds_then_resumes("rc:3@mission+3s:2s");
 }
