@@ -230,12 +230,13 @@ impl Session {
         self.status_seen = true;
         let offboard = self.in_offboard();
         let wanted_offboard = self.requested_nav == Some(VehicleStatus::NAVIGATION_STATE_OFFBOARD);
-        if was_offboard && !offboard && wanted_offboard && !self.taken && after_silence {
+        let left_unasked = was_offboard && !offboard && wanted_offboard && !self.taken;
+        if left_unasked && after_silence {
             // Not taken: the Offboard intent asks for OFFBOARD again once the stream has warmed up.
             out.event(Event::FailsafeModeAfterLinkLoss {
                 nav_state: status.nav_state,
             });
-        } else if was_offboard && !offboard && wanted_offboard && !self.taken {
+        } else if left_unasked {
             self.taken = true;
             self.edges.mode_taken = true;
             out.event(Event::ModeChangedExternally {

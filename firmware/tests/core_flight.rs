@@ -54,8 +54,7 @@ fn a_drone_that_finishes_first_stays_in_hover_while_late_peers_finish() {
 #[test]
 fn a_peer_lost_while_arming_holds_and_resume_still_takes_off() {
     let mut f = Fleet::new(3);
-    f.run(0.5);
-    f.command_all(GroundCommand::Start);
+    f.start();
     assert!(f.run_until(Phase::Arming, 2.0));
     f.mute[2] = true;
     assert!(f.run_until(Phase::Hold, 5.0), "phases: {:?}", f.phases[0]);
@@ -121,8 +120,7 @@ fn arming_refused_then_accepted_still_takes_off_together() {
 fn nobody_takes_off_until_every_drone_is_armed_and_offboard() {
     let mut f = Fleet::new(3);
     f.px4[2].deny_arms = 1000;
-    f.run(0.5);
-    f.command_all(GroundCommand::Start);
+    f.start();
     f.run(10.0);
     assert!(f.cores.iter().all(|c| c.phase() == Phase::Arming));
     // Drones 1 and 2 are ready, drone 3 is not.
@@ -214,8 +212,7 @@ fn kill_from_one_drone_terminates_all() {
 #[test]
 fn mission_is_refused_until_the_load_is_lifted() {
     let mut f = Fleet::new(3);
-    f.run(0.5);
-    f.command_all(GroundCommand::Start);
+    f.start();
     assert!(f.run_until(Phase::Tensioning, 30.0));
     f.command_all(GroundCommand::Mission);
     f.run(1.0);

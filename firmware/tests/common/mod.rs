@@ -348,10 +348,15 @@ impl Fleet {
         }
     }
 
-    /// Start, and fly up to Hover.
-    pub fn fly_to_hover(&mut self) -> bool {
+    /// Lets the links settle, then commands Start.
+    pub fn start(&mut self) {
         self.run(0.5);
         self.command_all(GroundCommand::Start);
+    }
+
+    /// Start, and fly up to Hover.
+    pub fn fly_to_hover(&mut self) -> bool {
+        self.start();
         self.run_until(Phase::Hover, 60.0)
     }
 }
