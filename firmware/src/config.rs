@@ -12,7 +12,7 @@ pub const MAX_DRONES: usize = 8;
 /// Most waypoints in a waypoint trajectory.
 pub const MAX_WAYPOINTS: usize = 16;
 /// Most telemetry streams requested from the autopilot with SET_MESSAGE_INTERVAL.
-pub const MAX_STREAMS: usize = 6;
+pub const MAX_STREAMS: usize = 8;
 
 /// Whole seconds as configured, to the microseconds the core counts in.
 pub(crate) fn secs_to_us(seconds: f32) -> u64 {
@@ -54,7 +54,7 @@ impl Default for CoreConfig {
     }
 }
 
-/// One telemetry stream to request: MAVLink message id and rate.
+/// One telemetry stream to request: MAVLink message id and rate; a rate of 0 stops the stream.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StreamRequest {
@@ -91,9 +91,11 @@ pub struct OffboardConfig {
 impl Default for OffboardConfig {
     fn default() -> Self {
         let mut streams = heapless::Vec::new();
-        // ATTITUDE_QUATERNION, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, BATTERY_STATUS.
-        for (message_id, rate_hz) in [(31, 50.0), (32, 50.0), (245, 5.0), (147, 1.0)] {
-            // Four entries always fit MAX_STREAMS (6).
+        // ATTITUDE_QUATERNION, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, BATTERY_STATUS; ODOMETRY
+        // and HIGHRES_IMU stopped: the first repeats the EKF state the two above carry, the second
+        // the drone's IMU, which nothing here reads. Each message wakes the daemon, which costs CPU.
+        for (message_id, rate_hz) in [(31, 50.0), (32, 50.0), (245, 5.0), (147, 1.0), (331, 0.0), (105, 0.0)] {
+            // Six entries always fit MAX_STREAMS (8).
             let _ = streams.push(StreamRequest { message_id, rate_hz });
         }
         Self {
@@ -380,7 +382,12 @@ impl CoreConfig {
         positive("offboard.reconcile_interval_s", o.reconcile_interval_s)?;
         positive("offboard.reboot_backstep_s", o.reboot_backstep_s)?;
         for s in &o.streams {
-            positive("offboard.streams.rate_hz", s.rate_hz)?;
+            if !(s.rate_hz.is_finite() && s.rate_hz >= 0.0) {
+                return Err(ConfigError {
+                    key: "offboard.streams.rate_hz",
+                    problem: "must be >= 0 Hz (0 stops the stream)",
+                });
+            }
         }
         let f = &self.formation;
         positive("formation.radius_m", f.radius_m)?;

@@ -447,7 +447,8 @@ impl Session {
         if self.streams_pending && self.link_up(now_us) {
             self.streams_pending = false;
             for s in self.streams.clone() {
-                let interval_us = 1e6 / s.rate_hz;
+                // MAVLink's interval -1 stops a stream.
+                let interval_us = if s.rate_hz > 0.0 { 1e6 / s.rate_hz } else { -1.0 };
                 self.submit(
                     self.command(
                         MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -703,7 +704,9 @@ pub(crate) mod tests {
                 (31.0, 20_000.0),
                 (32.0, 20_000.0),
                 (245.0, 200_000.0),
-                (147.0, 1_000_000.0)
+                (147.0, 1_000_000.0),
+                (331.0, -1.0),
+                (105.0, -1.0)
             ]
         );
         assert!(r.session.link_up(r.now_us));
@@ -807,7 +810,7 @@ pub(crate) mod tests {
                 .iter()
                 .filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL)
                 .count(),
-            4
+            6
         );
     }
 

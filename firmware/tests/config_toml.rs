@@ -38,3 +38,13 @@ fn unknown_keys_are_rejected_by_name() {
     let err = toml::from_str::<CoreConfig>("[formation]\nradius = 1.0").expect_err("unknown key");
     assert!(err.to_string().contains("radius"), "{err}");
 }
+
+#[test]
+fn a_zero_stream_rate_stops_the_stream_and_a_negative_one_is_refused() {
+    let stop: CoreConfig =
+        toml::from_str("[offboard]\nstreams = [{ message_id = 331, rate_hz = 0.0 }]").expect("valid TOML");
+    assert_eq!(stop.validate(), Ok(()));
+    let negative: CoreConfig =
+        toml::from_str("[offboard]\nstreams = [{ message_id = 331, rate_hz = -5.0 }]").expect("valid TOML");
+    assert_eq!(negative.validate().map_err(|e| e.key), Err("offboard.streams.rate_hz"));
+}

@@ -1,4 +1,5 @@
-//! Two Bus instances on loopback exchange a PeerStatus and a GroundCommand.
+//! Two Bus instances on loopback exchange a PeerStatus and a GroundCommand; a bus does not hear
+//! itself.
 
 use std::time::Duration;
 
@@ -61,9 +62,12 @@ async fn two_buses_exchange_peer_status_and_ground_command() {
         position: [1.0, -2.0, -3.5],
         ..PeerStatus::default()
     };
+    // `a` listens too: its own publications must not come back to it (each would wake the daemon).
+    let mut own = a.subscribe("*", "peer_status").await.expect("subscribe");
     let r = publish_until_received(&a, "1", &status, &mut statuses).await;
     assert_eq!(r.source, "1");
     assert_eq!(r.message, AnyMessage::PeerStatus(status));
+    assert!(own.try_recv().is_err(), "a bus received its own publication");
 
     let mut commands = a.subscribe("gcs", "ground_command").await.expect("subscribe");
     let command = GroundCommand {

@@ -5,13 +5,15 @@
 //! `Message::encode_cdr_encapsulated` bytes (header `00 01 00 00`), as ROS 2 over Zenoh carries them.
 //! A payload that does not decode is counted and logged with its key, never a panic.
 
-use std::sync::Arc;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, anyhow, bail};
 use slung_proto::AnyMessage;
 use slung_proto::wire::{CDR_LE_HEADER, Message};
 use tokio::sync::mpsc;
+use zenoh::sample::Locality;
 
 use super::config::{BusConfig, BusMode};
 
@@ -23,6 +25,8 @@ pub struct Bus {
     session: zenoh::Session,
     key_prefix: String,
     counters: Arc<Counters>,
+    /// Declared once per key: Zenoh then keeps the key's routing instead of resolving it per put.
+    publishers: Mutex<HashMap<String, Arc<zenoh::pubsub::Publisher<'static>>>>,
 }
 
 /// One message from the bus, with who sent it.
@@ -69,6 +73,7 @@ impl Bus {
             session,
             key_prefix: cfg.key_prefix.clone(),
             counters: Arc::default(),
+            publishers: Mutex::default(),
         })
     }
 
@@ -81,17 +86,40 @@ impl Bus {
             .encode_cdr_encapsulated(&mut payload)
             .with_context(|| format!("encoding {} for {key}", M::TYPE_NAME))?;
         payload.truncate(n);
-        self.session
-            .put(&key, payload)
+        let publisher = self.publisher(&key).await?;
+        publisher
+            .put(payload)
             .await
             .map_err(|e| anyhow!("publishing on {key}: {e}"))
+    }
+
+    async fn publisher(&self, key: &str) -> anyhow::Result<Arc<zenoh::pubsub::Publisher<'static>>> {
+        if let Some(p) = self.publishers_lock().get(key) {
+            return Ok(Arc::clone(p));
+        }
+        let publisher = self
+            .session
+            .declare_publisher(key.to_string())
+            // Our own subscriptions listen to peers only.
+            .allowed_destination(Locality::Remote)
+            .await
+            .map_err(|e| anyhow!("declaring a publisher on {key}: {e}"))?;
+        let publisher = Arc::new(publisher);
+        self.publishers_lock().insert(key.to_string(), Arc::clone(&publisher));
+        Ok(publisher)
+    }
+
+    fn publishers_lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<zenoh::pubsub::Publisher<'static>>>> {
+        // A panic while holding the lock leaves only a cache behind: keep using it.
+        self.publishers.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Delivers every message on `<prefix>/<source_pattern>/<topic>`.
     ///
     /// `source_pattern` is `"*"` (every source), a drone id (`"2"`) or `"gcs"`; `topic` a proto
-    /// topic such as `"peer_status"`. The subscription lasts as long as the session; when the
-    /// receiver is dropped, later messages are discarded.
+    /// topic such as `"peer_status"`. Only other sessions' messages arrive, never this one's own. The
+    /// subscription lasts as long as the session; when the receiver is dropped, later messages are
+    /// discarded.
     pub async fn subscribe(&self, source_pattern: &str, topic: &str) -> anyhow::Result<mpsc::Receiver<Received>> {
         if source_pattern != "*" {
             check_chunk("source pattern", source_pattern)?;
@@ -106,6 +134,7 @@ impl Bus {
         let counters = Arc::clone(&self.counters);
         self.session
             .declare_subscriber(&key)
+            .allowed_origin(Locality::Remote)
             .callback(move |sample| {
                 let key = sample.key_expr().as_str();
                 let payload = sample.payload().to_bytes();

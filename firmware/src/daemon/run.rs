@@ -30,12 +30,15 @@ pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
 pub fn run(config: DaemonConfig) -> anyhow::Result<()> {
     init_tracing(&config.logging)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+        .worker_threads(1)
         .enable_all()
         .thread_name("slungd")
         .build()
         .context("building the tokio runtime")?;
-    runtime.block_on(Daemon::start(config)?.run())
+    let daemon = Daemon::start(config)?;
+    // On a worker, not the blocking main thread: waking it from the link and bus tasks then
+    // needs no cross-thread hand-off in the common case.
+    runtime.block_on(async { tokio::spawn(daemon.run()).await.context("the daemon task panicked")? })
 }
 
 fn init_tracing(logging: &LoggingConfig) -> anyhow::Result<()> {
