@@ -61,6 +61,9 @@ enum Command {
         log: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Also write one CSV per topic instance into DIR (pyulog's ulog2csv layout).
+        #[arg(long, value_name = "DIR")]
+        csv: Option<PathBuf>,
     },
     /// Bridge a real Pixhawk to the firmware core.
     Bridge {
@@ -83,9 +86,13 @@ enum Command {
     },
 }
 
-fn replay(log: &std::path::Path, json: bool) -> anyhow::Result<()> {
+fn replay(log: &std::path::Path, json: bool, csv: Option<&std::path::Path>) -> anyhow::Result<()> {
     use std::io::Write;
     let summary = slung_hil::replay::summarize(log)?;
+    if let Some(dir) = csv {
+        let files = slung_hil::replay::export_csv(log, dir)?;
+        eprintln!("slung-hil replay: {} CSV files in {}", files.len(), dir.display());
+    }
     let mut out = std::io::stdout().lock();
     if json {
         writeln!(out, "{}", serde_json::to_string(&summary)?)?;
@@ -130,8 +137,8 @@ fn broken_pipe(e: &anyhow::Error) -> bool {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let (name, issue) = match cli.command {
-        Command::Replay { log, json } => {
-            return match replay(&log, json) {
+        Command::Replay { log, json, csv } => {
+            return match replay(&log, json, csv.as_deref()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
                 Err(e) => {

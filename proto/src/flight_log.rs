@@ -118,7 +118,22 @@ impl<S: ByteSink> FlightLog<S> {
 
     /// Logs any message on its type's default topic.
     pub fn log_any(&mut self, message: &AnyMessage, multi_id: u8) -> Result<(), FlightLogError<S::Error>> {
-        let topic = message.topic();
+        self.log_any_on(message.topic(), message, multi_id)
+    }
+
+    /// Logs any message on one of the topics its type is carried on.
+    pub fn log_any_on(
+        &mut self,
+        topic: &'static str,
+        message: &AnyMessage,
+        multi_id: u8,
+    ) -> Result<(), FlightLogError<S::Error>> {
+        if AnyMessage::type_of_topic(topic) != Some(message.type_name()) {
+            return Err(FlightLogError::WrongTopic {
+                type_name: message.type_name(),
+                topic,
+            });
+        }
         let msg_id = self.subscribe(topic, multi_id)?;
         let mut record = [0u8; MAX_PACKED_SIZE];
         let len = message.encode_ulog(&mut record).map_err(FlightLogError::Encode)?;
@@ -180,7 +195,13 @@ mod tests {
                 ..Default::default()
             };
             log.log(&odometry, i).unwrap();
-            log.log_on("vehicle_mocap_odometry", &odometry, 0).unwrap();
+            if i == 2 {
+                // The untyped path takes the same topics.
+                log.log_any_on("vehicle_mocap_odometry", &AnyMessage::VehicleOdometry(odometry), 0)
+                    .unwrap();
+            } else {
+                log.log_on("vehicle_mocap_odometry", &odometry, 0).unwrap();
+            }
         }
         log.log(
             &FlightPhase {
@@ -193,6 +214,14 @@ mod tests {
         .unwrap();
         assert!(matches!(
             log.log_on("flight_phase_typo", &FlightPhase::default(), 0),
+            Err(FlightLogError::WrongTopic { .. })
+        ));
+        assert!(matches!(
+            log.log_any_on(
+                "vehicle_mocap_odometry",
+                &AnyMessage::FlightPhase(FlightPhase::default()),
+                0
+            ),
             Err(FlightLogError::WrongTopic { .. })
         ));
         let bytes = log.into_inner();

@@ -120,21 +120,22 @@ impl Autopilot {
     }
 }
 
-/// The autopilot's clock as last seen in its timestamped telemetry, carried forward by our own
-/// clock: stamps for messages that have no time of their own, and the age of camera captures.
+/// The autopilot's clock as last seen in its timestamped telemetry, carried forward by a local
+/// clock (microseconds, any origin): stamps for messages that have no time of their own, and the
+/// age of camera captures. The local clock is the daemon's in flight, a log's in replay.
 #[derive(Debug, Default, Clone, Copy)]
-pub struct AutopilotClock(Option<(u64, Instant)>);
+pub struct AutopilotClock(Option<(u64, u64)>);
 
 impl AutopilotClock {
-    pub fn saw(&mut self, autopilot_us: u64) {
+    pub fn saw(&mut self, autopilot_us: u64, local_us: u64) {
         if autopilot_us != 0 {
-            self.0 = Some((autopilot_us, Instant::now()));
+            self.0 = Some((autopilot_us, local_us));
         }
     }
 
-    /// The autopilot's time now, if any timestamped message has arrived yet.
-    pub fn now_us(&self) -> Option<u64> {
-        self.0.map(|(t, at)| t + at.elapsed().as_micros() as u64)
+    /// The autopilot's time at `local_us`, if any timestamped message has arrived yet.
+    pub fn now_us(&self, local_us: u64) -> Option<u64> {
+        self.0.map(|(t, at)| t + local_us.saturating_sub(at))
     }
 }
 
@@ -152,9 +153,9 @@ impl Mapper {
         }
     }
 
-    /// The autopilot's time now, as best known (0 before any timestamped message).
-    fn autopilot_now_us(&self) -> u64 {
-        self.clock.now_us().unwrap_or(0)
+    /// The autopilot's time at `local_us`, as best known (0 before any timestamped message).
+    fn autopilot_now_us(&self, local_us: u64) -> u64 {
+        self.clock.now_us(local_us).unwrap_or(0)
     }
 
     /// Whether a frame comes from our autopilot.
@@ -162,12 +163,13 @@ impl Mapper {
         system_id == u32::from(self.ids.drone_id) && component_id == self.ids.autopilot_component
     }
 
-    /// The telemetry one of our autopilot's messages carries, if the core takes it.
-    pub fn map(&mut self, message: &MavMessage, system_id: u8, component_id: u8) -> Option<Telemetry> {
+    /// The telemetry one of our autopilot's messages carries, if the core takes it; `local_us` is
+    /// when it arrived, on the local clock.
+    pub fn map(&mut self, message: &MavMessage, system_id: u8, component_id: u8, local_us: u64) -> Option<Telemetry> {
         match message {
             MavMessage::HEARTBEAT(h) => {
                 // Only the autopilot's own heartbeat describes the vehicle.
-                match map::status_from_heartbeat(h, system_id, component_id, self.autopilot_now_us()) {
+                match map::status_from_heartbeat(h, system_id, component_id, self.autopilot_now_us(local_us)) {
                     Ok(s) => Some(Telemetry::Status(s)),
                     Err(e) => {
                         tracing::debug!(error = %e, "HEARTBEAT not mapped");
@@ -177,30 +179,30 @@ impl Mapper {
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
                 let p = map::local_position_from_mavlink(p);
-                self.clock.saw(p.timestamp);
+                self.clock.saw(p.timestamp, local_us);
                 Some(Telemetry::LocalPosition(p))
             }
             MavMessage::ATTITUDE_QUATERNION(a) => {
                 let (a, _rates) = map::attitude_from_mavlink(a);
-                self.clock.saw(a.timestamp);
+                self.clock.saw(a.timestamp, local_us);
                 Some(Telemetry::Attitude(a))
             }
             MavMessage::ODOMETRY(o) => {
                 // On the autopilot's clock, like the other telemetry.
                 let o = map::odometry_from_mavlink(o, o.time_usec);
-                self.clock.saw(o.timestamp);
+                self.clock.saw(o.timestamp, local_us);
                 Some(Telemetry::Odometry(o))
             }
             MavMessage::EXTENDED_SYS_STATE(s) => Some(Telemetry::LandDetected(
-                map::land_detected_from_extended_sys_state(s, self.autopilot_now_us()),
+                map::land_detected_from_extended_sys_state(s, self.autopilot_now_us(local_us)),
             )),
             MavMessage::BATTERY_STATUS(b) => Some(Telemetry::Battery(map::battery_status_from_mavlink(
                 b,
-                self.autopilot_now_us(),
+                self.autopilot_now_us(local_us),
             ))),
             MavMessage::COMMAND_ACK(a) => Some(Telemetry::Ack(map::command_ack_from_mavlink(
                 a,
-                self.autopilot_now_us(),
+                self.autopilot_now_us(local_us),
             ))),
             _ => None,
         }
@@ -215,6 +217,7 @@ async fn read_frames(
 ) {
     let mut reader = AsyncMavlinkReader::new(reader);
     let mut mapper = Mapper::new(ids);
+    let start = Instant::now();
     loop {
         let raw = match reader.read_any_raw_message::<MavMessage>().await {
             Ok(raw) => raw,
@@ -241,7 +244,8 @@ async fn read_frames(
                 continue;
             }
         };
-        if let Some(t) = mapper.map(&message, ids.drone_id, raw.component_id())
+        let local_us = start.elapsed().as_micros() as u64;
+        if let Some(t) = mapper.map(&message, ids.drone_id, raw.component_id(), local_us)
             && tx.send(t).await.is_err()
         {
             return;

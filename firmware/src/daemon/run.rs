@@ -321,19 +321,19 @@ impl Daemon {
             }
             Telemetry::LocalPosition(p) => {
                 latency.telemetry_in(Instant::now());
-                ap_clock.saw(p.timestamp);
+                ap_clock.saw(p.timestamp, now_us);
                 estimation.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]);
                 log.log(&AnyMessage::VehicleLocalPosition(p), 0);
                 inputs.local_position = Some(p);
             }
             Telemetry::Attitude(a) => {
-                ap_clock.saw(a.timestamp);
+                ap_clock.saw(a.timestamp, now_us);
                 estimation.own_attitude(a.q);
                 log.log(&AnyMessage::VehicleAttitude(a), 0);
                 inputs.attitude = Some(a);
             }
             Telemetry::Odometry(o) => {
-                ap_clock.saw(o.timestamp);
+                ap_clock.saw(o.timestamp, now_us);
                 estimation.own_attitude(o.q);
                 log.log(&AnyMessage::VehicleOdometry(o), 0);
                 inputs.odometry = Some(o);
@@ -413,7 +413,7 @@ impl Daemon {
         estimation: &mut Estimation,
         log: &mut UlogSink,
     ) {
-        let autopilot_now = ap_clock.now_us().unwrap_or(o.timestamp_sample);
+        let autopilot_now = ap_clock.now_us(self.clock.now_us()).unwrap_or(o.timestamp_sample);
         let age_us = autopilot_now.saturating_sub(o.timestamp_sample);
         estimation.marker(self.clock.now_us(), &o, age_us);
         // Peers age it by timestamp - timestamp_sample, both on our autopilot's clock.

@@ -1,6 +1,44 @@
-//! `slung-hil replay`: a field log as a time-ordered stream of proto messages, and its summary.
+//! `slung-hil replay`: a field log as a time-ordered stream of proto messages, its summary and its
+//! export.
 
+pub mod csv;
 pub mod musls_stream;
+pub mod stream;
 pub mod summary;
 
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+use slung_proto::ulog::file::UlogFile;
+
 pub use summary::{ReplaySummary, TopicCount, summarize};
+
+use crate::logs::{musls, tlog};
+
+/// Any supported log as a ULog: ours and PX4's as they are, a tlog or a musls log through its
+/// proto stream. Errors name the file.
+pub fn load_as_ulog(path: &Path) -> Result<UlogFile> {
+    let source = path.display().to_string();
+    match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
+        "ulg" => Ok(UlogFile::open(path)?),
+        "tlog" => stream::to_ulog(&stream::tlog_stream(&tlog::read(path)?), &source),
+        "txt" => stream::to_ulog(&musls_stream::stream(&musls::read(path)?), &source),
+        _ => bail!("{source}: unknown log format (expected .ulg, .tlog or a musls .txt)"),
+    }
+}
+
+/// `--csv DIR`: the log's topics as CSV files (see [`csv`]), with a progress bar on stderr when
+/// it is a terminal.
+pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let file = load_as_ulog(path)?;
+    let prefix = path.file_stem().and_then(|s| s.to_str()).unwrap_or("log");
+    let bar = indicatif::ProgressBar::new(csv::rows(&file));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} rows")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message("csv");
+    let files = csv::write(&file, dir, prefix, &|n| bar.inc(n))?;
+    bar.finish_and_clear();
+    Ok(files)
+}

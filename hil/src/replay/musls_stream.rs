@@ -10,16 +10,8 @@ use nalgebra::UnitQuaternion;
 use slung_proto::AnyMessage;
 use slung_proto::msg::{FormationReference, LoadPoseEstimate, TrajectorySetpoint, VehicleOdometry};
 
+use super::stream::StreamMessage;
 use crate::logs::musls::{MuslsLog, Pose, Sample};
-
-/// One message of the stream, with the topic it is carried on.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StreamMessage {
-    pub timestamp_us: u64,
-    pub topic: &'static str,
-    pub multi_id: u8,
-    pub message: AnyMessage,
-}
 
 fn quaternion(q: &UnitQuaternion<f64>) -> [f32; 4] {
     [q.w as f32, q.i as f32, q.j as f32, q.k as f32]
