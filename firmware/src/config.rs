@@ -326,6 +326,17 @@ fn positive(key: &'static str, value: f32) -> Result<(), ConfigError> {
     }
 }
 
+fn non_negative(key: &'static str, value: f32) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            key,
+            problem: "must be a finite number >= 0",
+        })
+    }
+}
+
 fn finite(key: &'static str, values: &[f32]) -> Result<(), ConfigError> {
     if values.iter().all(|v| v.is_finite()) {
         Ok(())
@@ -382,12 +393,8 @@ impl CoreConfig {
         positive("offboard.reconcile_interval_s", o.reconcile_interval_s)?;
         positive("offboard.reboot_backstep_s", o.reboot_backstep_s)?;
         for s in &o.streams {
-            if !(s.rate_hz.is_finite() && s.rate_hz >= 0.0) {
-                return Err(ConfigError {
-                    key: "offboard.streams.rate_hz",
-                    problem: "must be >= 0 Hz (0 stops the stream)",
-                });
-            }
+            // 0 stops the stream.
+            non_negative("offboard.streams.rate_hz", s.rate_hz)?;
         }
         let f = &self.formation;
         positive("formation.radius_m", f.radius_m)?;

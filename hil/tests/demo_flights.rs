@@ -98,6 +98,31 @@ fn three_drones_fly_the_whole_mission() {
     for plot in ["tracks_top.png", "heights.png", "phases.png", "estimate.png"] {
         assert!(dir.path().join(plot).is_file(), "{plot}");
     }
+    // Each daemon's flight log holds the telemetry its core took, and ODOMETRY, which the daemon
+    // stops on connection, at most for that first moment.
+    let ulogs = s["ulogs"].as_array().expect("ulogs");
+    assert_eq!(ulogs.len(), 3);
+    for ulog in ulogs {
+        let path = dir.path().join(ulog.as_str().expect("path"));
+        let file = slung_proto::ulog::file::UlogFile::open(&path).expect("the daemon's ULog reads");
+        let count = |topic: &str| {
+            file.datasets
+                .iter()
+                .filter(|d| d.name == topic)
+                .map(|d| d.len())
+                .sum::<usize>()
+        };
+        for topic in ["vehicle_local_position", "vehicle_attitude", "trajectory_setpoint"] {
+            assert!(count(topic) > 1000, "{}: {topic} {}", path.display(), count(topic));
+        }
+        assert!(count("vehicle_status") > 30, "{}: vehicle_status", path.display());
+        assert!(
+            count("vehicle_odometry") < 10,
+            "{}: vehicle_odometry {}",
+            path.display(),
+            count("vehicle_odometry")
+        );
+    }
 }
 
 #[test]

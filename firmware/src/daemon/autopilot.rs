@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType};
 use mavlink::{AsyncMavlinkReader, MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavHeader, Message as _};
+use slung_proto::AnyMessage;
 use slung_proto::mavlink_map as map;
 use slung_proto::msg::{
     BatteryStatus, OffboardControlMode, TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck,
@@ -34,6 +35,20 @@ pub enum Telemetry {
     LandDetected(VehicleLandDetected),
     Battery(BatteryStatus),
     Ack(VehicleCommandAck),
+}
+
+impl From<Telemetry> for AnyMessage {
+    fn from(t: Telemetry) -> Self {
+        match t {
+            Telemetry::Status(s) => s.into(),
+            Telemetry::LocalPosition(p) => p.into(),
+            Telemetry::Attitude(a) => a.into(),
+            Telemetry::Odometry(o) => o.into(),
+            Telemetry::LandDetected(l) => l.into(),
+            Telemetry::Battery(b) => b.into(),
+            Telemetry::Ack(a) => a.into(),
+        }
+    }
 }
 
 /// Our end of the autopilot link: writes frames as (drone_id, our component).

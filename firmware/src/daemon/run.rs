@@ -314,40 +314,28 @@ impl Daemon {
         log: &mut UlogSink,
     ) {
         let now_us = self.clock.now_us();
+        log.log(&AnyMessage::from(t.clone()), 0);
         match t {
-            Telemetry::Status(s) => {
-                log.log(&AnyMessage::VehicleStatus(s), 0);
-                inputs.vehicle_status = Some(s);
-            }
+            Telemetry::Status(s) => inputs.vehicle_status = Some(s),
             Telemetry::LocalPosition(p) => {
                 latency.telemetry_in(Instant::now());
                 ap_clock.saw(p.timestamp, now_us);
                 estimation.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]);
-                log.log(&AnyMessage::VehicleLocalPosition(p), 0);
                 inputs.local_position = Some(p);
             }
             Telemetry::Attitude(a) => {
                 ap_clock.saw(a.timestamp, now_us);
                 estimation.own_attitude(a.q);
-                log.log(&AnyMessage::VehicleAttitude(a), 0);
                 inputs.attitude = Some(a);
             }
             Telemetry::Odometry(o) => {
                 ap_clock.saw(o.timestamp, now_us);
                 estimation.own_attitude(o.q);
-                log.log(&AnyMessage::VehicleOdometry(o), 0);
                 inputs.odometry = Some(o);
             }
-            Telemetry::LandDetected(l) => {
-                log.log(&AnyMessage::VehicleLandDetected(l), 0);
-                inputs.land_detected = Some(l);
-            }
-            Telemetry::Battery(b) => {
-                log.log(&AnyMessage::BatteryStatus(b), 0);
-                inputs.battery = Some(b);
-            }
+            Telemetry::LandDetected(l) => inputs.land_detected = Some(l),
+            Telemetry::Battery(b) => inputs.battery = Some(b),
             Telemetry::Ack(a) => {
-                log.log(&AnyMessage::VehicleCommandAck(a), 0);
                 if inputs.command_acks.push(a).is_err() {
                     tracing::warn!(command = a.command, "more acks than one step takes: ack dropped");
                 }
@@ -413,9 +401,10 @@ impl Daemon {
         estimation: &mut Estimation,
         log: &mut UlogSink,
     ) {
-        let autopilot_now = ap_clock.now_us(self.clock.now_us()).unwrap_or(o.timestamp_sample);
+        let now_us = self.clock.now_us();
+        let autopilot_now = ap_clock.now_us(now_us).unwrap_or(o.timestamp_sample);
         let age_us = autopilot_now.saturating_sub(o.timestamp_sample);
-        estimation.marker(self.clock.now_us(), &o, age_us);
+        estimation.marker(now_us, &o, age_us);
         // Peers age it by timestamp - timestamp_sample, both on our autopilot's clock.
         o.timestamp = autopilot_now.max(o.timestamp_sample);
         log.log(&AnyMessage::MarkerObservation(o), o.drone_id);

@@ -15,15 +15,49 @@ pub use summary::{ReplaySummary, TopicCount, summarize};
 
 use crate::logs::{musls, tlog};
 
+/// The log formats replay reads, told by the file's extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogFormat {
+    /// `.ulg`: ours and PX4's.
+    Ulog,
+    /// `.tlog`: MAVLink frames, each after an 8-byte big-endian timestamp.
+    Tlog,
+    /// `.txt`: the musls slung-load logger.
+    Musls,
+}
+
+impl LogFormat {
+    /// The format of `path`; an unknown extension is an error that names the file.
+    pub fn of(path: &Path) -> Result<Self> {
+        match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
+            "ulg" => Ok(Self::Ulog),
+            "tlog" => Ok(Self::Tlog),
+            "txt" => Ok(Self::Musls),
+            _ => bail!(
+                "{}: unknown log format (expected .ulg, .tlog or a musls .txt)",
+                path.display()
+            ),
+        }
+    }
+
+    /// The name the replay JSON gives it (`format`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ulog => "ulog",
+            Self::Tlog => "tlog",
+            Self::Musls => "musls",
+        }
+    }
+}
+
 /// Any supported log as a ULog: ours and PX4's as they are, a tlog or a musls log through its
 /// proto stream. Errors name the file.
 pub fn load_as_ulog(path: &Path) -> Result<UlogFile> {
     let source = path.display().to_string();
-    match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
-        "ulg" => Ok(UlogFile::open(path)?),
-        "tlog" => stream::to_ulog(&stream::tlog_stream(&tlog::read(path)?), &source),
-        "txt" => stream::to_ulog(&musls_stream::stream(&musls::read(path)?), &source),
-        _ => bail!("{source}: unknown log format (expected .ulg, .tlog or a musls .txt)"),
+    match LogFormat::of(path)? {
+        LogFormat::Ulog => Ok(UlogFile::open(path)?),
+        LogFormat::Tlog => stream::to_ulog(&stream::tlog_stream(&tlog::read(path)?), &source),
+        LogFormat::Musls => stream::to_ulog(&musls_stream::stream(&musls::read(path)?), &source),
     }
 }
 

@@ -1,7 +1,10 @@
 //! The one replay model: a log as a time-ordered stream of proto messages, each on its topic and
 //! instance; and that stream written as a ULog, so every format exports the same way.
 
+use std::collections::BTreeMap;
+
 use anyhow::{Context, Result, anyhow};
+use slung_firmware::config::OffboardConfig;
 use slung_firmware::daemon::autopilot::{Ids, Mapper, Telemetry};
 use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
@@ -18,30 +21,17 @@ pub struct StreamMessage {
     pub message: AnyMessage,
 }
 
-/// PX4's autopilot component (MAV_COMP_ID_AUTOPILOT1): whose frames carry the vehicle's state.
-const AUTOPILOT_COMPONENT: u8 = 1;
-
-fn telemetry_message(t: Telemetry) -> AnyMessage {
-    match t {
-        Telemetry::Status(s) => s.into(),
-        Telemetry::LocalPosition(p) => p.into(),
-        Telemetry::Attitude(a) => a.into(),
-        Telemetry::Odometry(o) => o.into(),
-        Telemetry::LandDetected(l) => l.into(),
-        Telemetry::Battery(b) => b.into(),
-        Telemetry::Ack(a) => a.into(),
-    }
-}
-
 /// A tlog's autopilot telemetry as the daemon's core receives it (the daemon's own MAVLink
 /// mapping, on the autopilot's clock), instance = system id; plus the offboard setpoints sent to
 /// each vehicle. Stream time is the logger's receive time since the first record.
 pub fn tlog_stream(log: &Tlog) -> Vec<StreamMessage> {
     use mavlink::dialects::common::MavMessage;
     let t0 = log.records.first().map_or(0, |r| r.timestamp_us);
-    let mut mappers: Vec<(u8, Mapper)> = Vec::new();
+    // Whose frames carry a vehicle's state: the autopilot component the daemon listens to.
+    let autopilot_component = OffboardConfig::default().target_component;
+    let mut mappers: BTreeMap<u8, Mapper> = BTreeMap::new();
     // Each vehicle's last yaw: body-frame setpoints are rotated by it, as PX4 does.
-    let mut yaw_rad: std::collections::BTreeMap<u8, f32> = std::collections::BTreeMap::new();
+    let mut yaw_rad: BTreeMap<u8, f32> = BTreeMap::new();
     let mut out = Vec::new();
     for r in &log.records {
         let local_us = r.timestamp_us.saturating_sub(t0);
@@ -59,28 +49,23 @@ pub fn tlog_stream(log: &Tlog) -> Vec<StreamMessage> {
             }
             continue;
         }
-        if r.component_id != AUTOPILOT_COMPONENT {
+        if r.component_id != autopilot_component {
             continue;
         }
-        let mapper = match mappers.iter_mut().position(|(id, _)| *id == r.system_id) {
-            Some(i) => &mut mappers[i].1,
-            None => {
-                let ids = Ids {
-                    drone_id: r.system_id,
-                    our_component: 0,
-                    autopilot_component: AUTOPILOT_COMPONENT,
-                };
-                mappers.push((r.system_id, Mapper::new(ids)));
-                &mut mappers.last_mut().expect("just pushed").1
-            }
-        };
+        let mapper = mappers.entry(r.system_id).or_insert_with(|| {
+            Mapper::new(Ids {
+                drone_id: r.system_id,
+                our_component: 0,
+                autopilot_component,
+            })
+        });
         if let Some(t) = mapper.map(&r.message, r.system_id, r.component_id, local_us) {
             if let Telemetry::LocalPosition(p) = &t
                 && p.heading.is_finite()
             {
                 yaw_rad.insert(r.system_id, p.heading);
             }
-            let message = telemetry_message(t);
+            let message = AnyMessage::from(t);
             out.push(at(message.topic(), r.system_id, message));
         }
     }

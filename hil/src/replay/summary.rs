@@ -3,11 +3,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use serde::Serialize;
 use slung_proto::ulog::file::UlogFile;
 
-use super::musls_stream;
+use super::{LogFormat, musls_stream};
 use crate::logs::{musls, tlog};
 
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize)]
@@ -42,9 +42,9 @@ fn count<'a>(keys: impl Iterator<Item = (&'a str, u32)>) -> Vec<TopicCount> {
 
 /// Reads a log by its extension and summarises it; errors name the file.
 pub fn summarize(path: &Path) -> Result<ReplaySummary> {
-    let extension = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    match extension {
-        "ulg" => {
+    let format = LogFormat::of(path)?;
+    match format {
+        LogFormat::Ulog => {
             let file = UlogFile::open(path)?;
             let topics = file
                 .datasets
@@ -57,34 +57,30 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 .collect();
             let duration_s = file.last_timestamp_us.saturating_sub(file.start_timestamp_us) as f64 * 1e-6;
             Ok(ReplaySummary {
-                format: "ulog",
+                format: format.name(),
                 duration_s,
                 topics,
             })
         }
-        "tlog" => {
+        LogFormat::Tlog => {
             let log = tlog::read(path)?;
             let topics = count(log.records.iter().map(|r| (r.name(), u32::from(r.system_id))));
             Ok(ReplaySummary {
-                format: "tlog",
+                format: format.name(),
                 duration_s: log.duration_s(),
                 topics,
             })
         }
-        "txt" => {
+        LogFormat::Musls => {
             let log = musls::read(path)?;
             let stream = musls_stream::stream(&log);
             let topics = count(stream.iter().map(|m| (m.topic, u32::from(m.multi_id))));
             Ok(ReplaySummary {
-                format: "musls",
+                format: format.name(),
                 duration_s: log.duration_s(),
                 topics,
             })
         }
-        _ => bail!(
-            "{}: unknown log format (expected .ulg, .tlog or a musls .txt)",
-            path.display()
-        ),
     }
 }
 
