@@ -15,7 +15,7 @@ use crate::log::Event;
 use crate::offboard::Session;
 use crate::phase::{Guards, Phase, PhaseMachine, SetpointSource, Transition};
 use crate::proto::msg::{
-    BatteryStatus, FlightPhase, FormationReference, GroundCommand as GroundCommandMsg, LoadPoseEstimate,
+    AnyMessage, BatteryStatus, FlightPhase, FormationReference, GroundCommand as GroundCommandMsg, LoadPoseEstimate,
     OffboardControlMode, PeerStatus, TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck,
     VehicleLandDetected, VehicleLocalPosition, VehicleOdometry, VehicleStatus,
 };
@@ -94,6 +94,59 @@ pub struct Inputs {
     pub load_estimate: Option<LoadPoseEstimate>,
     /// The hardware kill switch (see [`crate::safety::KillSwitch`]).
     pub kill_switch: bool,
+}
+
+/// What [`Inputs::accept`] did with a received message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Accepted {
+    /// It goes into the next step.
+    Taken,
+    /// Not an input of the core: an output, a marker observation, a peer's phase, our own echo.
+    NotAnInput,
+    /// A ground command for another drone.
+    NotForUs,
+    /// A ground command code the core does not know.
+    UnknownCommand(u8),
+    /// The next step's list of these is full: dropped.
+    Full,
+}
+
+impl Inputs {
+    /// Files one received message where the next step reads it (the latest of each telemetry
+    /// topic wins). The daemon and the replay of its log both go through here, so they build the
+    /// same steps from the same messages.
+    pub fn accept(&mut self, message: &AnyMessage, drone_id: u8) -> Accepted {
+        match *message {
+            AnyMessage::VehicleStatus(s) => self.vehicle_status = Some(s),
+            AnyMessage::VehicleLocalPosition(p) => self.local_position = Some(p),
+            AnyMessage::VehicleOdometry(o) => self.odometry = Some(o),
+            AnyMessage::VehicleAttitude(a) => self.attitude = Some(a),
+            AnyMessage::VehicleLandDetected(l) => self.land_detected = Some(l),
+            AnyMessage::BatteryStatus(b) => self.battery = Some(b),
+            AnyMessage::LoadPoseEstimate(e) => self.load_estimate = Some(e),
+            AnyMessage::VehicleCommandAck(a) => return taken_unless_full(self.command_acks.push(a)),
+            AnyMessage::PeerStatus(p) if p.drone_id != drone_id => return taken_unless_full(self.peers.push(p)),
+            AnyMessage::GroundCommand(g) => {
+                if g.target_drone != 0 && g.target_drone != drone_id {
+                    return Accepted::NotForUs;
+                }
+                let Some(command) = GroundCommand::from_code(g.command) else {
+                    return Accepted::UnknownCommand(g.command);
+                };
+                return taken_unless_full(self.ground.push(command));
+            }
+            _ => return Accepted::NotAnInput,
+        }
+        Accepted::Taken
+    }
+}
+
+fn taken_unless_full<T>(pushed: Result<(), T>) -> Accepted {
+    if pushed.is_ok() {
+        Accepted::Taken
+    } else {
+        Accepted::Full
+    }
 }
 
 /// What to send after a step; `None` or empty where there is nothing.
@@ -887,5 +940,64 @@ mod tests {
         assert_eq!(GroundCommand::Land.code(), GroundCommandMsg::COMMAND_LAND);
         assert_eq!(GroundCommand::from_code(0), None);
         assert_eq!(GroundCommand::from_code(8), None);
+    }
+
+    #[test]
+    fn inputs_take_what_the_core_reads_and_refuse_the_rest() {
+        let me = 2;
+        let mut inputs = Inputs::default();
+        let ground = |target_drone, command| {
+            AnyMessage::GroundCommand(GroundCommandMsg {
+                timestamp: 1,
+                target_drone,
+                command,
+            })
+        };
+        let status = |phase| {
+            AnyMessage::PeerStatus(PeerStatus {
+                drone_id: 3,
+                phase,
+                ..PeerStatus::default()
+            })
+        };
+        let position = |x| {
+            AnyMessage::VehicleLocalPosition(VehicleLocalPosition {
+                x,
+                ..VehicleLocalPosition::default()
+            })
+        };
+        assert_eq!(inputs.accept(&position(1.0), me), Accepted::Taken);
+        assert_eq!(inputs.accept(&position(2.0), me), Accepted::Taken);
+        assert_eq!(inputs.local_position.map(|p| p.x), Some(2.0), "the latest wins");
+        assert_eq!(
+            inputs.accept(&ground(0, GroundCommandMsg::COMMAND_START), me),
+            Accepted::Taken
+        );
+        assert_eq!(
+            inputs.accept(&ground(me, GroundCommandMsg::COMMAND_HOLD), me),
+            Accepted::Taken
+        );
+        assert_eq!(
+            inputs.accept(&ground(3, GroundCommandMsg::COMMAND_LAND), me),
+            Accepted::NotForUs
+        );
+        assert_eq!(inputs.accept(&ground(0, 99), me), Accepted::UnknownCommand(99));
+        assert_eq!(inputs.ground.as_slice(), [GroundCommand::Start, GroundCommand::Hold]);
+        let own = AnyMessage::PeerStatus(PeerStatus {
+            drone_id: me,
+            ..PeerStatus::default()
+        });
+        assert_eq!(
+            inputs.accept(&own, me),
+            Accepted::NotAnInput,
+            "our own status echoed back"
+        );
+        for i in 0..MAX_PEER_INPUTS {
+            assert_eq!(inputs.accept(&status(i as u8), me), Accepted::Taken);
+        }
+        assert_eq!(inputs.accept(&status(0), me), Accepted::Full);
+        assert_eq!(inputs.peers.len(), MAX_PEER_INPUTS);
+        let setpoint = AnyMessage::TrajectorySetpoint(TrajectorySetpoint::default());
+        assert_eq!(inputs.accept(&setpoint, me), Accepted::NotAnInput);
     }
 }

@@ -64,6 +64,9 @@ enum Command {
         /// Also write one CSV per topic instance into DIR (pyulog's ulog2csv layout).
         #[arg(long, value_name = "DIR")]
         csv: Option<PathBuf>,
+        /// Feed the core at the pace the log was flown, not as fast as possible.
+        #[arg(long)]
+        realtime: bool,
     },
     /// Bridge a real Pixhawk to the firmware core.
     Bridge {
@@ -86,9 +89,9 @@ enum Command {
     },
 }
 
-fn replay(log: &std::path::Path, json: bool, csv: Option<&std::path::Path>) -> anyhow::Result<()> {
+fn replay(log: &std::path::Path, json: bool, csv: Option<&std::path::Path>, realtime: bool) -> anyhow::Result<()> {
     use std::io::Write;
-    let summary = slung_hil::replay::summarize(log)?;
+    let summary = slung_hil::replay::replay(log, realtime)?;
     if let Some(dir) = csv {
         let files = slung_hil::replay::export_csv(log, dir)?;
         eprintln!("slung-hil replay: {} CSV files in {}", files.len(), dir.display());
@@ -106,6 +109,20 @@ fn replay(log: &std::path::Path, json: bool, csv: Option<&std::path::Path>) -> a
         )?;
         for topic in &summary.topics {
             writeln!(out, "  {:<40} {:>3} {:>8}", topic.name, topic.multi_id, topic.count)?;
+        }
+        if let Some(steps) = summary.differences.core_steps {
+            writeln!(out, "core re-run over {steps} steps (replayed/logged, identical):")?;
+            for (topic, c) in &summary.differences.channels {
+                let verdict = match c.first_mismatch_us {
+                    None => "identical".to_string(),
+                    Some(t) => format!("first mismatch at {t} us"),
+                };
+                writeln!(
+                    out,
+                    "  {topic:<40} {:>8}/{:<8} {:>8}  {verdict}",
+                    c.replayed, c.logged, c.identical
+                )?;
+            }
         }
     }
     Ok(())
@@ -137,8 +154,13 @@ fn broken_pipe(e: &anyhow::Error) -> bool {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let (name, issue) = match cli.command {
-        Command::Replay { log, json, csv } => {
-            return match replay(&log, json, csv.as_deref()) {
+        Command::Replay {
+            log,
+            json,
+            csv,
+            realtime,
+        } => {
+            return match replay(&log, json, csv.as_deref(), realtime) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
                 Err(e) => {

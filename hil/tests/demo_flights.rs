@@ -46,6 +46,32 @@ fn fly(out: &Path, extra: &[&str]) -> (Value, bool) {
     )
 }
 
+/// Determinism: the firmware core re-run on each daemon's flight log returns the outputs that
+/// daemon logged, byte for byte, step for step (a killed daemon's log up to its last sync).
+fn every_log_replays_identically(out: &Path, summary: &Value) {
+    let ulogs = summary["ulogs"].as_array().expect("ulogs");
+    assert_eq!(ulogs.len(), 3);
+    for ulog in ulogs {
+        let path = out.join(ulog.as_str().expect("path"));
+        let d = slung_hil::replay::rerun::rerun_file(&path, &mut |_| {}).expect("the log re-runs");
+        assert!(
+            d.core_steps.unwrap_or(0) > 1000,
+            "{}: {:?} steps",
+            path.display(),
+            d.core_steps
+        );
+        let setpoints = &d.channels["trajectory_setpoint"];
+        assert!(setpoints.logged > 100, "{}: {setpoints:?}", path.display());
+        for (topic, c) in &d.channels {
+            assert!(
+                c.all_identical() && c.identical == c.logged && c.replayed == c.logged,
+                "{}: {topic} {c:?}",
+                path.display()
+            );
+        }
+    }
+}
+
 fn drone(summary: &Value, id: u64) -> &Value {
     summary["drone_summaries"]
         .as_array()
@@ -123,6 +149,7 @@ fn three_drones_fly_the_whole_mission() {
             count("vehicle_odometry")
         );
     }
+    every_log_replays_identically(dir.path(), &s);
 }
 
 #[test]
@@ -139,6 +166,7 @@ fn a_killed_daemon_holds_the_others_then_they_lower_and_land() {
         );
         assert!(landed_and_disarmed(&s, id), "drone {id}");
     }
+    every_log_replays_identically(dir.path(), &s);
 }
 
 /// Flies with `fault` struck mid-mission: every drone holds, then the mission resumes, the load is
@@ -160,6 +188,7 @@ fn holds_then_resumes(fault: &str) {
         );
         assert!(landed_and_disarmed(&s, id), "drone {id}");
     }
+    every_log_replays_identically(dir.path(), &s);
 }
 
 #[test]

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
 use slung_proto::AnyMessage;
-use slung_proto::msg::{MarkerObservation, OffboardControlMode};
+use slung_proto::msg::{CoreStep, MarkerObservation, OffboardControlMode};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc::Receiver;
 
@@ -17,17 +17,21 @@ use super::estimation::Estimation;
 use super::stats::Latency;
 use super::ulog_sink::UlogSink;
 use super::{camera, gcs};
-use crate::core::{Core, GroundCommand, Inputs};
+use crate::core::{Accepted, Core, GroundCommand, Inputs};
 use crate::log::{Event, Level};
 
 /// `slungd --config FILE` (and `slung-hil daemon --config FILE`): validates the file, then [`run`].
 pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
-    run(DaemonConfig::from_file(path)?)
+    let config = DaemonConfig::from_file(path)?;
+    // Read again for the flight log, which keeps the file as the operator wrote it.
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    run(config, &text)
 }
 
 /// Runs the daemon until SIGTERM/SIGINT and the shutdown policy are through; builds its own
-/// tokio runtime (two worker threads: Zenoh needs a multi-threaded one).
-pub fn run(config: DaemonConfig) -> anyhow::Result<()> {
+/// tokio runtime (multi-threaded, as Zenoh needs, with one worker). `config_toml` is the text
+/// `config` was read from: the flight log keeps it, so a replay rebuilds the same core.
+pub fn run(config: DaemonConfig, config_toml: &str) -> anyhow::Result<()> {
     init_tracing(&config.logging)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -35,7 +39,7 @@ pub fn run(config: DaemonConfig) -> anyhow::Result<()> {
         .thread_name("slungd")
         .build()
         .context("building the tokio runtime")?;
-    let daemon = Daemon::start(config)?;
+    let daemon = Daemon::start(config, config_toml)?;
     // On a worker, not the blocking main thread: waking it from the link and bus tasks then
     // needs no cross-thread hand-off in the common case.
     runtime.block_on(async { tokio::spawn(daemon.run()).await.context("the daemon task panicked")? })
@@ -75,6 +79,7 @@ impl Clock {
 
 struct Daemon {
     config: DaemonConfig,
+    config_toml: String,
     clock: Clock,
     me: String,
 }
@@ -97,10 +102,11 @@ async fn recv_opt<T>(rx: &mut Option<Receiver<T>>) -> Option<T> {
 }
 
 impl Daemon {
-    fn start(config: DaemonConfig) -> anyhow::Result<Self> {
+    fn start(config: DaemonConfig, config_toml: &str) -> anyhow::Result<Self> {
         Ok(Self {
             me: config.core.drone_id.to_string(),
             config,
+            config_toml: config_toml.to_string(),
             clock: Clock(Instant::now()),
         })
     }
@@ -109,7 +115,7 @@ impl Daemon {
         let cfg = &self.config;
         let drone_id = cfg.core.drone_id;
         let mut core = Core::new(cfg.core.clone()).map_err(|e| anyhow!("core configuration: {e}"))?;
-        let mut log = UlogSink::create(&cfg.log.dir, drone_id, self.clock.now_us())?;
+        let mut log = UlogSink::create(&cfg.log.dir, drone_id, &self.config_toml, self.clock.now_us())?;
         let bus = Bus::open(&cfg.bus).await?;
         let ids = Ids {
             drone_id,
@@ -179,8 +185,7 @@ impl Daemon {
                 }
                 _ = estimate_tick.tick() => {
                     if let Some(e) = estimation.estimate(self.clock.now_us()) {
-                        inputs.load_estimate = Some(e);
-                        log.log(&AnyMessage::LoadPoseEstimate(e), 0);
+                        self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
                         self.publish(&bus, &e).await;
                     }
                 }
@@ -217,7 +222,12 @@ impl Daemon {
                         timeout_s = cfg.shutdown.timeout_s,
                         "signal while airborne: shutdown policy"
                     );
-                    let _ = inputs.ground.push(command);
+                    let policy = slung_proto::msg::GroundCommand {
+                        timestamp: self.clock.now_us(),
+                        target_drone: drone_id,
+                        command: command.code(),
+                    };
+                    self.accept(AnyMessage::GroundCommand(policy), &mut inputs, &mut log);
                     stop_deadline = Some(Instant::now() + Duration::from_secs_f64(cfg.shutdown.timeout_s));
                 } else {
                     tracing::info!("signal on the ground: stopping");
@@ -239,6 +249,8 @@ impl Daemon {
             }
 
             let now_us = self.clock.now_us();
+            // Marks which logged inputs this step read: what makes the log replayable.
+            log.log(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), 0);
             let out = core.step(now_us, &inputs);
             inputs = Inputs::default();
             // At least 100 us (no busy loop), at most 100 ms (signals and shutdown are checked here).
@@ -303,6 +315,25 @@ impl Daemon {
         }
     }
 
+    /// Logs a message the core takes and files it for the next step (see [`Inputs::accept`]).
+    fn accept(&self, message: AnyMessage, inputs: &mut Inputs, log: &mut UlogSink) {
+        let multi_id = match message {
+            AnyMessage::PeerStatus(s) => s.drone_id,
+            _ => 0,
+        };
+        log.log(&message, multi_id);
+        match inputs.accept(&message, self.config.core.drone_id) {
+            Accepted::Taken => {
+                if let AnyMessage::GroundCommand(g) = message {
+                    tracing::info!(command = ?GroundCommand::from_code(g.command), "ground command");
+                }
+            }
+            Accepted::NotAnInput | Accepted::NotForUs => {}
+            Accepted::UnknownCommand(code) => tracing::warn!(command = code, "unknown ground command ignored"),
+            Accepted::Full => tracing::warn!(topic = message.topic(), "more of these than one step takes: dropped"),
+        }
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn telemetry(
         &self,
@@ -314,33 +345,23 @@ impl Daemon {
         log: &mut UlogSink,
     ) {
         let now_us = self.clock.now_us();
-        log.log(&AnyMessage::from(t.clone()), 0);
-        match t {
-            Telemetry::Status(s) => inputs.vehicle_status = Some(s),
+        match &t {
             Telemetry::LocalPosition(p) => {
                 latency.telemetry_in(Instant::now());
                 ap_clock.saw(p.timestamp, now_us);
                 estimation.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]);
-                inputs.local_position = Some(p);
             }
             Telemetry::Attitude(a) => {
                 ap_clock.saw(a.timestamp, now_us);
                 estimation.own_attitude(a.q);
-                inputs.attitude = Some(a);
             }
             Telemetry::Odometry(o) => {
                 ap_clock.saw(o.timestamp, now_us);
                 estimation.own_attitude(o.q);
-                inputs.odometry = Some(o);
             }
-            Telemetry::LandDetected(l) => inputs.land_detected = Some(l),
-            Telemetry::Battery(b) => inputs.battery = Some(b),
-            Telemetry::Ack(a) => {
-                if inputs.command_acks.push(a).is_err() {
-                    tracing::warn!(command = a.command, "more acks than one step takes: ack dropped");
-                }
-            }
+            Telemetry::Status(_) | Telemetry::LandDetected(_) | Telemetry::Battery(_) | Telemetry::Ack(_) => {}
         }
+        self.accept(AnyMessage::from(t), inputs, log);
     }
 
     fn peer(&self, r: Received, inputs: &mut Inputs, estimation: &mut Estimation, log: &mut UlogSink) {
@@ -349,27 +370,12 @@ impl Daemon {
         }
         let AnyMessage::PeerStatus(s) = r.message else { return };
         estimation.peer(self.clock.now_us(), &s);
-        log.log(&AnyMessage::PeerStatus(s), s.drone_id);
-        if inputs.peers.push(s).is_err() {
-            tracing::debug!(drone = s.drone_id, "more peer statuses than one step takes: dropped");
-        }
+        self.accept(r.message, inputs, log);
     }
 
     fn ground(&self, r: Received, inputs: &mut Inputs, log: &mut UlogSink) {
-        let AnyMessage::GroundCommand(g) = r.message else {
-            return;
-        };
-        log.log(&AnyMessage::GroundCommand(g), 0);
-        if g.target_drone != 0 && g.target_drone != self.config.core.drone_id {
-            return;
-        }
-        let Some(command) = GroundCommand::from_code(g.command) else {
-            tracing::warn!(command = g.command, "unknown ground command ignored");
-            return;
-        };
-        tracing::info!(?command, "ground command");
-        if inputs.ground.push(command).is_err() {
-            tracing::warn!(?command, "more ground commands than one step takes: dropped");
+        if let AnyMessage::GroundCommand(_) = r.message {
+            self.accept(r.message, inputs, log);
         }
     }
 

@@ -16,6 +16,10 @@ use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
 use slung_proto::ulog::InfoValue;
 
+/// The info key that holds the daemon's configuration file, verbatim: a replay of the log builds
+/// the same core from it.
+pub const CONFIG_INFO_KEY: &str = "slungd_config";
+
 /// Messages between syncs: a `Vec` the file receives whole.
 pub struct UlogSink {
     log: FlightLog<Vec<u8>>,
@@ -25,8 +29,8 @@ pub struct UlogSink {
 }
 
 impl UlogSink {
-    /// Creates `<dir>/slungd-<drone>-<UTC time>.ulg` (the directory too).
-    pub fn create(dir: &Path, drone_id: u8, start_us: u64) -> anyhow::Result<Self> {
+    /// Creates `<dir>/slungd-<drone>-<UTC time>.ulg` (the directory too), holding `config_toml`.
+    pub fn create(dir: &Path, drone_id: u8, config_toml: &str, start_us: u64) -> anyhow::Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating log.dir {}", dir.display()))?;
         let path = dir.join(format!("slungd-{drone_id}-{}.ulg", utc_stamp()));
         let file = File::create(&path).with_context(|| format!("creating flight log {}", path.display()))?;
@@ -38,6 +42,7 @@ impl UlogSink {
         info(&mut log, "sys_name", "slungd")?;
         info(&mut log, "ver_sw", env!("CARGO_PKG_VERSION"))?;
         info(&mut log, "sys_uuid", &format!("slung-drone-{drone_id}"))?;
+        info(&mut log, CONFIG_INFO_KEY, config_toml)?;
         let mut sink = Self {
             log,
             file,
@@ -114,7 +119,7 @@ mod tests {
     #[test]
     fn synced_records_are_in_the_file_and_it_parses() {
         let dir = std::env::temp_dir().join(format!("slungd-ulog-test-{}", std::process::id()));
-        let mut sink = UlogSink::create(&dir, 2, 1_000).expect("log created");
+        let mut sink = UlogSink::create(&dir, 2, "[core]\n", 1_000).expect("log created");
         for i in 0..5u64 {
             let phase = FlightPhase {
                 timestamp: 2_000 + i,

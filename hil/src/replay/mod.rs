@@ -3,6 +3,7 @@
 
 pub mod csv;
 pub mod musls_stream;
+pub mod rerun;
 pub mod stream;
 pub mod summary;
 
@@ -48,6 +49,25 @@ impl LogFormat {
             Self::Musls => "musls",
         }
     }
+}
+
+/// `slung-hil replay LOG`: the log's summary and, for a slungd log, the firmware core re-run on
+/// it in log time, as fast as possible or, with `realtime`, at the pace it was flown.
+pub fn replay(path: &Path, realtime: bool) -> Result<ReplaySummary> {
+    let mut summary = summarize(path)?;
+    if summary.format == LogFormat::Ulog.name() {
+        let mut start: Option<(std::time::Instant, u64)> = None;
+        let mut pace = |t_us: u64| {
+            if !realtime {
+                return;
+            }
+            let (wall, log) = *start.get_or_insert((std::time::Instant::now(), t_us));
+            let due = wall + std::time::Duration::from_micros(t_us.saturating_sub(log));
+            std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
+        };
+        summary.differences = rerun::rerun_file(path, &mut pace)?;
+    }
+    Ok(summary)
 }
 
 /// Any supported log as a ULog: ours and PX4's as they are, a tlog or a musls log through its

@@ -1,4 +1,5 @@
-//! The JSON summary of `slung-hil replay` (DESIGN.md §6): format, duration and topics.
+//! The JSON summary of `slung-hil replay` (DESIGN.md §6): format, duration, topics and the
+//! core's re-run differences.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -7,6 +8,7 @@ use anyhow::Result;
 use serde::Serialize;
 use slung_proto::ulog::file::UlogFile;
 
+use super::rerun::Differences;
 use super::{LogFormat, musls_stream};
 use crate::logs::{musls, tlog};
 
@@ -23,6 +25,8 @@ pub struct ReplaySummary {
     pub format: &'static str,
     pub duration_s: f64,
     pub topics: Vec<TopicCount>,
+    /// Filled by [`super::replay`] for a slungd log; `{}` otherwise.
+    pub differences: Differences,
 }
 
 fn count<'a>(keys: impl Iterator<Item = (&'a str, u32)>) -> Vec<TopicCount> {
@@ -60,6 +64,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 format: format.name(),
                 duration_s,
                 topics,
+                differences: Differences::default(),
             })
         }
         LogFormat::Tlog => {
@@ -69,6 +74,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 format: format.name(),
                 duration_s: log.duration_s(),
                 topics,
+                differences: Differences::default(),
             })
         }
         LogFormat::Musls => {
@@ -79,6 +85,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 format: format.name(),
                 duration_s: log.duration_s(),
                 topics,
+                differences: Differences::default(),
             })
         }
     }
