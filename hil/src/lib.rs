@@ -2,5 +2,6 @@
 
 pub mod demo;
 pub mod diagnose;
-pub mod logs;
+/// The field-log readers (their own crate, for the fuzz targets).
+pub use slung_logs as logs;
 pub mod replay;
