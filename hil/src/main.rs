@@ -68,6 +68,13 @@ enum Command {
         #[arg(long)]
         realtime: bool,
     },
+    /// Read throughput of the log readers, one JSON line per file (best of --repeat reads).
+    BenchRead {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        #[arg(long, default_value_t = 5)]
+        repeat: usize,
+    },
     /// Bridge a real Pixhawk to the firmware core.
     Bridge {
         #[arg(long, value_name = "URL")]
@@ -200,6 +207,18 @@ fn main() -> ExitCode {
             };
         }
         Command::Daemon { config } => return daemon(&config),
+        Command::BenchRead { files, repeat } => {
+            for file in &files {
+                match slung_hil::replay::bench::read_throughput(file, repeat) {
+                    Ok(r) => println!("{}", serde_json::to_string(&r).unwrap_or_default()),
+                    Err(e) => {
+                        eprintln!("slung-hil bench-read: {e}");
+                        return ExitCode::FAILURE;
+                    }
+                }
+            }
+            return ExitCode::SUCCESS;
+        }
         Command::Fly { .. } => ("fly", 9),
         Command::Bridge { .. } => ("bridge", 7),
         Command::Diagnose {

@@ -1,6 +1,7 @@
 //! `slung-hil replay`: a field log as a time-ordered stream of proto messages, its summary and its
 //! export.
 
+pub mod bench;
 pub mod csv;
 pub mod musls_stream;
 pub mod rerun;
