@@ -64,6 +64,9 @@ enum Command {
         /// Also write one CSV per topic instance into DIR (pyulog's ulog2csv layout).
         #[arg(long, value_name = "DIR")]
         csv: Option<PathBuf>,
+        /// Also write one PNG per topic instance into DIR (its fields over time).
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
         /// Feed the core at the pace the log was flown, not as fast as possible.
         #[arg(long)]
         realtime: bool,
@@ -96,12 +99,22 @@ enum Command {
     },
 }
 
-fn replay(log: &std::path::Path, json: bool, csv: Option<&std::path::Path>, realtime: bool) -> anyhow::Result<()> {
+/// Where `replay` exports to, besides its summary.
+struct Exports<'a> {
+    csv: Option<&'a std::path::Path>,
+    plots: Option<&'a std::path::Path>,
+}
+
+fn replay(log: &std::path::Path, json: bool, exports: Exports, realtime: bool) -> anyhow::Result<()> {
     use std::io::Write;
     let summary = slung_hil::replay::replay(log, realtime)?;
-    if let Some(dir) = csv {
+    if let Some(dir) = exports.csv {
         let files = slung_hil::replay::export_csv(log, dir)?;
         eprintln!("slung-hil replay: {} CSV files in {}", files.len(), dir.display());
+    }
+    if let Some(dir) = exports.plots {
+        let files = slung_hil::replay::export_plots(log, dir)?;
+        eprintln!("slung-hil replay: {} plots in {}", files.len(), dir.display());
     }
     let mut out = std::io::stdout().lock();
     if json {
@@ -165,9 +178,14 @@ fn main() -> ExitCode {
             log,
             json,
             csv,
+            plots,
             realtime,
         } => {
-            return match replay(&log, json, csv.as_deref(), realtime) {
+            let exports = Exports {
+                csv: csv.as_deref(),
+                plots: plots.as_deref(),
+            };
+            return match replay(&log, json, exports, realtime) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
                 Err(e) => {

@@ -1,82 +1,16 @@
 //! The demo's PNG plots (plotters, bitmap backend): tracks from above, heights over time, the
 //! phase timeline, and the load estimate against the truth.
-//!
-//! Text needs a TrueType font; the first of the usual system fonts found is used. Without one the
-//! plots are skipped (and the report says so) rather than drawn unlabelled.
 
-use std::ops::Range;
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
-use anyhow::{Context, anyhow, bail};
-use plotters::coord::Shift;
-use plotters::coord::types::RangedCoordf64;
+use anyhow::{Context, bail};
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use super::Flight;
+use crate::plot::{Chart, FONT, canvas, chart, err, finish, font_ready, palette, range};
 use slung_firmware::Phase;
 
 const SIZE: (u32, u32) = (1000, 700);
-const FONT: &str = "sans-serif";
-
-fn font_candidates() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-        "/usr/share/fonts/truetype/freefont/FreeSans.ttf",
-    ]
-    .iter()
-    .map(PathBuf::from)
-    .collect();
-    // Any other TrueType font under the usual root.
-    if let Ok(rd) = std::fs::read_dir("/usr/share/fonts/truetype") {
-        for dir in rd.flatten() {
-            if let Ok(files) = std::fs::read_dir(dir.path()) {
-                v.extend(
-                    files
-                        .flatten()
-                        .map(|f| f.path())
-                        .filter(|p| p.extension().is_some_and(|e| e == "ttf")),
-                );
-            }
-        }
-    }
-    v
-}
-
-/// Registers a font once; false when none could be loaded.
-fn font_ready() -> bool {
-    static READY: OnceLock<bool> = OnceLock::new();
-    *READY.get_or_init(|| {
-        for path in font_candidates() {
-            if let Ok(bytes) = std::fs::read(&path) {
-                // Leaked once per process: plotters keeps fonts for the program's lifetime.
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
-                    return true;
-                }
-            }
-        }
-        false
-    })
-}
-
-fn palette(k: usize) -> RGBColor {
-    const C: [RGBColor; 8] = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
-    ];
-    C[k % C.len()]
-}
 
 fn phase_color(p: Phase) -> RGBColor {
     match p {
@@ -91,17 +25,6 @@ fn phase_color(p: Phase) -> RGBColor {
         Phase::Hold => RGBColor(220, 40, 40),
         Phase::Kill => RGBColor(0, 0, 0),
     }
-}
-
-fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-    if lo > hi { (-1.0, 1.0) } else { (lo - pad, hi + pad) }
-}
-
-fn err<E: std::fmt::Display>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
-    move |e| anyhow!("{what}: {e}")
 }
 
 /// One plot, drawn into the file at the path given.
@@ -129,40 +52,6 @@ pub fn draw_all(f: &Flight, out: &Path) -> anyhow::Result<Vec<String>> {
     Ok(names)
 }
 
-type Canvas<'p> = DrawingArea<BitMapBackend<'p>, Shift>;
-type Chart<'a, 'p> = ChartContext<'a, BitMapBackend<'p>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
-
-/// A white PNG of `size` pixels at `path`.
-fn canvas(path: &Path, size: (u32, u32)) -> anyhow::Result<Canvas<'_>> {
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(err("fill"))?;
-    Ok(root)
-}
-
-/// A full-size chart: caption, axes over `x` and `y`, the mesh with its axis names.
-fn chart<'a, 'p>(
-    root: &'a Canvas<'p>,
-    caption: &str,
-    x: Range<f64>,
-    y: Range<f64>,
-    (x_desc, y_desc): (&str, &str),
-) -> anyhow::Result<Chart<'a, 'p>> {
-    let mut chart = ChartBuilder::on(root)
-        .caption(caption, (FONT, 24))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(x, y)
-        .map_err(err("chart"))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc(y_desc)
-        .draw()
-        .map_err(err("mesh"))?;
-    Ok(chart)
-}
-
 /// The load's track, thick and black, in the legend as "load".
 fn draw_load(chart: &mut Chart, points: Vec<(f64, f64)>) -> anyhow::Result<()> {
     chart
@@ -171,17 +60,6 @@ fn draw_load(chart: &mut Chart, points: Vec<(f64, f64)>) -> anyhow::Result<()> {
         .label("load")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(3)));
     Ok(())
-}
-
-/// Draws the legend and writes the PNG.
-fn finish<'a, 'p: 'a>(chart: &mut Chart<'a, 'p>, root: &Canvas<'p>) -> anyhow::Result<()> {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err("legend"))?;
-    root.present().map_err(err("write"))
 }
 
 /// Top view: east to the right, north up.

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod csv;
 pub mod musls_stream;
+pub mod plots;
 pub mod rerun;
 pub mod stream;
 pub mod summary;
@@ -86,14 +87,33 @@ pub fn load_as_ulog(path: &Path) -> Result<UlogFile> {
 /// it is a terminal.
 pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
     let file = load_as_ulog(path)?;
-    let prefix = path.file_stem().and_then(|s| s.to_str()).unwrap_or("log");
-    let bar = indicatif::ProgressBar::new(csv::rows(&file));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} rows")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_message("csv");
-    let files = csv::write(&file, dir, prefix, &|n| bar.inc(n))?;
+    let bar = progress_bar("csv", csv::rows(&file), "rows");
+    let files = csv::write(&file, dir, file_prefix(path), &|n| bar.inc(n))?;
     bar.finish_and_clear();
     Ok(files)
+}
+
+/// `--plots DIR`: a PNG per topic instance (see [`plots`]), with a progress bar as `--csv`.
+pub fn export_plots(path: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let file = load_as_ulog(path)?;
+    let bar = progress_bar("plots", file.datasets.len() as u64, "topics");
+    let files = plots::write(&file, dir, file_prefix(path), &|n| bar.inc(n))?;
+    bar.finish_and_clear();
+    Ok(files)
+}
+
+/// Exported files are named after the log.
+fn file_prefix(path: &Path) -> &str {
+    path.file_stem().and_then(|s| s.to_str()).unwrap_or("log")
+}
+
+/// A bar on stderr (hidden when it is not a terminal).
+fn progress_bar(message: &'static str, len: u64, unit: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{{msg}} [{{bar:30}}] {{pos}}/{{len}} {unit}"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(message);
+    bar
 }
