@@ -226,9 +226,14 @@ fn main() -> ExitCode {
         }
         Command::Daemon { config } => return daemon(&config),
         Command::BenchRead { files, repeat } => {
+            use std::io::Write;
             for file in &files {
-                match slung_hil::replay::bench::read_throughput(file, repeat) {
-                    Ok(r) => println!("{}", serde_json::to_string(&r).unwrap_or_default()),
+                let line = slung_hil::replay::bench::read_throughput(file, repeat)
+                    .and_then(|r| Ok(serde_json::to_string(&r)?))
+                    .and_then(|json| Ok(writeln!(std::io::stdout(), "{json}")?));
+                match line {
+                    Ok(()) => {}
+                    Err(e) if broken_pipe(&e) => return ExitCode::SUCCESS,
                     Err(e) => {
                         eprintln!("slung-hil bench-read: {e}");
                         return ExitCode::FAILURE;

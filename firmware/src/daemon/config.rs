@@ -338,16 +338,22 @@ impl std::error::Error for ConfigFileError {}
 impl DaemonConfig {
     /// Reads and validates a configuration file.
     pub fn from_file(path: &Path) -> Result<DaemonConfig, ConfigFileError> {
+        Self::read(path).map(|(config, _)| config)
+    }
+
+    /// Reads and validates a configuration file; also returns its text (the flight log keeps it).
+    pub fn read(path: &Path) -> Result<(DaemonConfig, String), ConfigFileError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigFileError {
             file: path.to_path_buf(),
             key: String::new(),
             problem: format!("cannot read: {e}"),
         })?;
-        Self::from_toml(&text).map_err(|(key, problem)| ConfigFileError {
+        let config = Self::from_toml(&text).map_err(|(key, problem)| ConfigFileError {
             file: path.to_path_buf(),
             key,
             problem,
-        })
+        })?;
+        Ok((config, text))
     }
 
     /// Parses and validates TOML text; the error is (dotted key, problem).

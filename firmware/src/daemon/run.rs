@@ -22,9 +22,7 @@ use crate::log::{Event, Level};
 
 /// `slungd --config FILE` (and `slung-hil daemon --config FILE`): validates the file, then [`run`].
 pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
-    let config = DaemonConfig::from_file(path)?;
-    // Read again for the flight log, which keeps the file as the operator wrote it.
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let (config, text) = DaemonConfig::read(path)?;
     run(config, &text)
 }
 
