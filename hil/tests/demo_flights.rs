@@ -150,6 +150,21 @@ fn three_drones_fly_the_whole_mission() {
         );
     }
     every_log_replays_identically(dir.path(), &s);
+    // The same through the command line, as the contract's JSON.
+    let ulog = dir.path().join(ulogs[0].as_str().expect("path"));
+    let out = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
+        .arg("replay")
+        .arg(&ulog)
+        .arg("--json")
+        .output()
+        .expect("slung-hil replay runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_slice(&out.stdout).expect("replay --json prints JSON");
+    assert_eq!(json["format"], "ulog");
+    let setpoints = &json["differences"]["channels"]["trajectory_setpoint"];
+    assert!(setpoints["logged"].as_u64().unwrap_or(0) > 1000, "{json}");
+    assert_eq!(setpoints["identical"], setpoints["logged"], "{json}");
+    assert!(setpoints["first_mismatch_us"].is_null(), "{json}");
 }
 
 #[test]

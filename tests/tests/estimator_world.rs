@@ -1,13 +1,15 @@
 //! The on-board load estimator (slung-firmware) on data from the physics world (slung-host-sim):
 //! the thesis estimator test (1 m chain cables, the load carried on a 2 m circle at 1.5 m/s),
 //! with camera pixel noise and dropouts and 0.1 m drone position noise, scored against the
-//! world's load truth. Issue 6, "All test data comes from the physics world".
+//! world's load truth. Issue 6, "All test data comes from the physics world". Then the same under
+//! real-world conditions: one camera blind for 50 s, a smaller marker and more pixel noise (IPPE's
+//! two solutions swap), 100 ms measurement latency.
 
 use slung_firmware::estimator::{
     CableSample, DroneMotion, DroneSetup, EstimateSource, Estimator, EstimatorConfig, GRAVITY_M_S2, ImuSample,
-    LoadModel, MAX_DRONES, MarkerObservation, PredictInput, ProcessNoise,
+    LoadModel, MAX_DRONES, MarkerObservation, PredictInput, ProcessNoise, UpdateOutcome,
 };
-use slung_firmware::vision::nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
+use slung_firmware::vision::nalgebra::{Matrix3, Matrix6, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector6};
 use slung_firmware::vision::{Camera, CameraMount, DronePose, Intrinsics, MarkerMount, MeasurementNoise};
 use slung_host_sim::world::{Scenario, TrajectorySetpoint, V3, VehicleOdometry, World, WorldConfig};
 
@@ -16,7 +18,43 @@ const RADIUS_M: f64 = 2.0;
 const SPEED_M_S: f64 = 1.5;
 const RAMP_S: f64 = 6.0;
 const CIRCLE_START_S: f64 = 1.0;
-const FLIGHT_S: f64 = 28.0;
+/// What a flight's sensors are like.
+#[derive(Clone, Copy, Debug)]
+struct Conditions {
+    flight_s: f64,
+    pixel_noise_px: f64,
+    marker_side_m: f64,
+    latency_s: f64,
+    /// Drone 1's camera is blind from `start_s` for `duration_s`.
+    blind: Option<(f64, f64)>,
+    seed: u64,
+}
+
+impl Conditions {
+    /// The thesis's estimator test, with a short blackout of one camera.
+    fn thesis() -> Self {
+        Self {
+            flight_s: 28.0,
+            pixel_noise_px: 0.5,
+            marker_side_m: 0.12,
+            latency_s: 0.0,
+            blind: None,
+            seed: 11,
+        }
+    }
+
+    /// Issue 6's real-world conditions.
+    fn real_world() -> Self {
+        Self {
+            flight_s: 70.0,
+            pixel_noise_px: 1.5,
+            marker_side_m: 0.1,
+            latency_s: 0.1,
+            blind: Some((10.0, 50.0)),
+            seed: 12,
+        }
+    }
+}
 /// Errors are scored once the circle is flown at full speed and the filter has settled.
 const SCORE_FROM_S: f64 = 8.0;
 /// The thesis's position measurement noise, on the drones' odometry.
@@ -29,7 +67,18 @@ const GYRO_DENSITY_RAD_S_RT_HZ: f64 = 0.001;
 const CABLE_ACCEL_DENSITY_M_S2_RT_HZ: f64 = 0.3;
 const CABLE_ANG_ACCEL_DENSITY_RAD_S2_RT_HZ: f64 = 1.0;
 
-fn scenario_toml(load_imu: bool) -> String {
+fn scenario_toml(load_imu: bool, c: &Conditions) -> String {
+    let flight_s = c.flight_s;
+    let pixel_noise_px = c.pixel_noise_px;
+    let latency_s = c.latency_s;
+    let seed = c.seed;
+    let mut blackouts = vec!["{ drone = 2, start_s = 12.0, duration_s = 1.5 }".to_string()];
+    if let Some((start_s, duration_s)) = c.blind {
+        blackouts.push(format!(
+            "{{ drone = 1, start_s = {start_s}, duration_s = {duration_s} }}"
+        ));
+    }
+    let blackouts = blackouts.join(", ");
     format!(
         r#"
 [mission]
@@ -37,7 +86,7 @@ drones = 3
 trajectory = "circle"
 radius_m = {RADIUS_M}
 speed_m_s = {SPEED_M_S}
-duration_s = {FLIGHT_S}
+duration_s = {flight_s}
 
 [world]
 cable = "chain"
@@ -54,23 +103,25 @@ load_drag_cd_area_m2 = 0.09
 
 [sensors]
 position_noise_m = {DRONE_POS_SIGMA_M}
-pixel_noise_px = 0.5
+pixel_noise_px = {pixel_noise_px}
+measurement_latency_s = {latency_s}
 camera = true
 load_imu = {load_imu}
 camera_dropout_prob = 0.1
-camera_blackout = [{{ drone = 2, start_s = 12.0, duration_s = 1.5 }}]
+camera_blackout = [{blackouts}]
 
 [sim]
 dt_s = 0.001
-seed = 11
+seed = {seed}
 "#
     )
 }
 
-fn world(load_imu: bool) -> World {
-    let scenario = Scenario::from_toml_str(&scenario_toml(load_imu), "estimator_world.toml")
+fn world(load_imu: bool, c: &Conditions) -> World {
+    let scenario = Scenario::from_toml_str(&scenario_toml(load_imu, c), "estimator_world.toml")
         .expect("the inline scenario is valid");
     let mut cfg = WorldConfig::from_scenario(&scenario);
+    cfg.load.marker_side_m = c.marker_side_m;
     // The estimator's gravity, so a constant difference in g does not show up as an IMU bias.
     cfg.gravity_m_s2 = GRAVITY_M_S2;
     cfg.sensors.velocity_noise_m_s = DRONE_VEL_SIGMA_M_S;
@@ -268,18 +319,26 @@ struct Metrics {
     observations: usize,
     accepted: u32,
     gated: u32,
+    /// Accepted observations whose better-reprojecting IPPE solution the prior overruled.
+    flips_overruled: usize,
+    /// Largest change of the estimated attitude between consecutive scored samples, beyond the
+    /// truth's own change.
+    max_att_jump_deg: f64,
+    /// Mean NEES of the pose (position and attitude, 6 dof) over the scored samples.
+    mean_pose_nees: f64,
 }
 
 /// Flies the circle and runs the estimator on the world's outputs, IMU- or cable-driven.
-fn fly(use_imu: bool) -> Metrics {
-    let mut world = world(use_imu);
+fn fly(use_imu: bool, c: &Conditions) -> Metrics {
+    let mut world = world(use_imu, c);
     let mut est: Estimator = Estimator::new(estimator_config(&world));
     let z = world.load().pos_ned_m.z;
     let mut tracks = [DroneTrack::default(); DRONES];
     let mut m = Metrics::default();
-    let (mut pos_sq, mut att_sq) = (0.0, 0.0);
+    let (mut pos_sq, mut att_sq, mut nees_sum) = (0.0, 0.0, 0.0);
+    let mut previous: Option<(UnitQuaternion<f64>, UnitQuaternion<f64>)> = None;
     let mut t = 0.0;
-    while t < FLIGHT_S {
+    while t < c.flight_s {
         t += 0.01;
         let r = reference(t, z);
         for i in 0..DRONES {
@@ -337,7 +396,9 @@ fn fly(use_imu: bool) -> Metrics {
                     drone_pose,
                 };
                 // A refused observation (degenerate corners) must not stop the filter.
-                let _ = est.update_marker(&obs);
+                if let Ok(UpdateOutcome::Accepted { solution: 1, .. }) = est.update_marker(&obs) {
+                    m.flips_overruled += 1;
+                }
             }
             for s in truth {
                 let ts = s.timestamp_us as f64 * 1e-6;
@@ -352,8 +413,20 @@ fn fly(use_imu: bool) -> Metrics {
                 let dt_s = (s.timestamp_us as f64 - e.timestamp_us as f64) * 1e-6;
                 let pos = e.pos_ned_m + e.vel_ned_m_s * dt_s;
                 let q = e.q_ned_frd * UnitQuaternion::from_scaled_axis(e.ang_vel_frd_rad_s * dt_s);
-                pos_sq += (pos - v3(s.position_ned_m)).norm_squared();
-                att_sq += q.angle_to(&quat(s.q_wxyz)).to_degrees().powi(2);
+                let (dp, q_truth) = (pos - v3(s.position_ned_m), quat(s.q_wxyz));
+                pos_sq += dp.norm_squared();
+                att_sq += q.angle_to(&q_truth).to_degrees().powi(2);
+                if let Some((q_prev, truth_prev)) = previous {
+                    let jump = q.angle_to(&q_prev).to_degrees() - q_truth.angle_to(&truth_prev).to_degrees();
+                    m.max_att_jump_deg = m.max_att_jump_deg.max(jump);
+                }
+                previous = Some((q, q_truth));
+                // The attitude error as a rotation vector in the load frame, as the filter's.
+                let datt = (q.inverse() * q_truth).scaled_axis();
+                let e = Vector6::new(dp.x, dp.y, dp.z, datt.x, datt.y, datt.z);
+                if let Some(chol) = e_covariance(&est).cholesky() {
+                    nees_sum += e.dot(&chol.solve(&e));
+                }
                 m.samples += 1;
             }
         }
@@ -361,14 +434,20 @@ fn fly(use_imu: bool) -> Metrics {
     let n = m.samples.max(1) as f64;
     m.pos_rms_m = (pos_sq / n).sqrt();
     m.att_rms_deg = (att_sq / n).sqrt();
+    m.mean_pose_nees = nees_sum / n;
     m.accepted = est.stats().accepted;
     m.gated = est.stats().gated;
     m
 }
 
+/// The filter's pose covariance (position, then attitude).
+fn e_covariance(est: &Estimator) -> Matrix6<f64> {
+    est.estimate().pose_covariance
+}
+
 #[test]
 fn imu_fusion_on_world_data_meets_the_thesis_accuracy() {
-    let m = fly(true);
+    let m = fly(true, &Conditions::thesis());
     eprintln!("imu: {m:?}");
     assert!(m.samples > 1000, "{m:?}");
     assert_eq!(m.fallback_samples, 0, "{m:?}");
@@ -378,9 +457,73 @@ fn imu_fusion_on_world_data_meets_the_thesis_accuracy() {
 
 #[test]
 fn cable_model_fusion_on_world_data_meets_the_thesis_accuracy() {
-    let m = fly(false);
+    let m = fly(false, &Conditions::thesis());
     eprintln!("cable: {m:?}");
     assert!(m.samples > 1000, "{m:?}");
     assert_eq!(m.fallback_samples, 0, "{m:?}");
     assert!(m.pos_rms_m <= 0.05, "{m:?}");
+}
+
+/// Issue 6's real-world conditions: the errors stay within 1.5 times the figures above, the
+/// ambiguity is real (the prior overrules IPPE's first solution) and never makes the estimate jump
+/// by 20 degrees, and the filter never falls back.
+fn real_world_conditions_hold(use_imu: bool, pos_rms_m: f64, att_rms_deg: f64) {
+    let m = fly(use_imu, &Conditions::real_world());
+    eprintln!("real world, imu {use_imu}: {m:?}");
+    assert!(m.samples > 5000, "{m:?}");
+    assert_eq!(m.fallback_samples, 0, "{m:?}");
+    assert!(
+        m.flips_overruled * 50 > m.observations,
+        "the ambiguity is exercised: {m:?}"
+    );
+    assert!(m.max_att_jump_deg < 20.0, "{m:?}");
+    assert!(m.pos_rms_m <= 1.5 * pos_rms_m, "{m:?}");
+    assert!(m.att_rms_deg <= 1.5 * att_rms_deg, "{m:?}");
+}
+
+#[test]
+fn imu_fusion_on_world_data_holds_under_a_blind_camera_flips_and_latency() {
+    real_world_conditions_hold(true, 0.03, 2.0);
+}
+
+#[test]
+fn cable_model_fusion_on_world_data_holds_under_a_blind_camera_flips_and_latency() {
+    real_world_conditions_hold(false, 0.05, f64::INFINITY);
+}
+
+/// Chi-square quantile by the Wilson-Hilferty approximation (z: the normal quantile).
+fn chi2_quantile(dof: f64, z: f64) -> f64 {
+    let a = 2.0 / (9.0 * dof);
+    dof * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// Covariance consistency: the pose NEES (6 dof) averaged over flights of different seeds lies in
+/// the 95 % band of its chi-square distribution, each flight's time average counted as one draw.
+#[test]
+fn average_pose_nees_on_world_data_lies_in_the_95_percent_band() {
+    let runs = 6;
+    let cases = [
+        ("thesis, imu", true, Conditions::thesis()),
+        ("real world, imu", true, Conditions::real_world()),
+        ("real world, cable model", false, Conditions::real_world()),
+    ];
+    for (name, use_imu, conditions) in cases {
+        let nees: Vec<f64> = (0..runs)
+            .map(|k| {
+                let c = Conditions {
+                    seed: 100 + k,
+                    ..conditions
+                };
+                fly(use_imu, &c).mean_pose_nees
+            })
+            .collect();
+        let mean = nees.iter().sum::<f64>() / runs as f64;
+        let dof = 6.0 * runs as f64;
+        let (lo, hi) = (
+            chi2_quantile(dof, -1.96) / runs as f64,
+            chi2_quantile(dof, 1.96) / runs as f64,
+        );
+        eprintln!("{name}: NEES per flight {nees:.2?}, mean {mean:.2} in [{lo:.2}, {hi:.2}]");
+        assert!(lo < mean && mean < hi, "{name}: mean NEES {mean} outside [{lo}, {hi}]");
+    }
 }
