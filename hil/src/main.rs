@@ -130,6 +130,13 @@ fn replay(log: &std::path::Path, json: bool, exports: Exports, realtime: bool) -
         for topic in &summary.topics {
             writeln!(out, "  {:<40} {:>3} {:>8}", topic.name, topic.multi_id, topic.count)?;
         }
+        if let Some(e) = &summary.estimator {
+            writeln!(
+                out,
+                "estimator against the log's truth: {:.3} m, {:.2} deg RMS over {} estimates",
+                e.pos_rms_m, e.att_rms_deg, e.samples
+            )?;
+        }
         if let Some(steps) = summary.differences.core_steps {
             writeln!(out, "core re-run over {steps} steps (replayed/logged, identical):")?;
             for (topic, c) in &summary.differences.channels {

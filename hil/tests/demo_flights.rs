@@ -53,7 +53,9 @@ fn every_log_replays_identically(out: &Path, summary: &Value) {
     assert_eq!(ulogs.len(), 3);
     for ulog in ulogs {
         let path = out.join(ulog.as_str().expect("path"));
-        let d = slung_hil::replay::rerun::rerun_file(&path, &mut |_| {}).expect("the log re-runs");
+        let d = slung_hil::replay::rerun::rerun_file(&path, &mut |_| {})
+            .expect("the log re-runs")
+            .differences;
         assert!(
             d.core_steps.unwrap_or(0) > 1000,
             "{}: {:?} steps",
@@ -165,6 +167,22 @@ fn three_drones_fly_the_whole_mission() {
     assert!(setpoints["logged"].as_u64().unwrap_or(0) > 1000, "{json}");
     assert_eq!(setpoints["identical"], setpoints["logged"], "{json}");
     assert!(setpoints["first_mismatch_us"].is_null(), "{json}");
+    // The ground station streams the load's motion capture, so the log holds truth: the re-run
+    // estimation is scored against it, and agrees with the demo's own scoring from the world.
+    let estimator = &json["estimator"];
+    let (ours, demo) = (
+        estimator["pos_rms_m"].as_f64().expect("estimator.pos_rms_m"),
+        s["load_estimate_rms_m"].as_f64().expect("load_estimate_rms_m"),
+    );
+    assert!(estimator["samples"].as_u64().unwrap_or(0) > 200, "{estimator}");
+    assert!(
+        ours < 0.15 && (ours - demo).abs() < 0.05,
+        "replay {ours} m, demo {demo} m"
+    );
+    assert!(
+        estimator["att_rms_deg"].as_f64().is_some_and(|d| d < 10.0),
+        "{estimator}"
+    );
 }
 
 #[test]

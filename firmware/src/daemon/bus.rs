@@ -79,8 +79,18 @@ impl Bus {
 
     /// Publishes `message` under `<prefix>/<source>/<topic>` with the type's default topic.
     pub async fn publish<M: Message>(&self, source: &str, message: &M) -> anyhow::Result<()> {
+        self.publish_on(source, M::topic(), message).await
+    }
+
+    /// [`Bus::publish`] on another of the type's topics (`vehicle_mocap_odometry` for a
+    /// VehicleOdometry, say).
+    pub async fn publish_on<M: Message>(&self, source: &str, topic: &str, message: &M) -> anyhow::Result<()> {
         check_chunk("source", source)?;
-        let key = format!("{}/{source}/{}", self.key_prefix, M::topic());
+        check_chunk("topic", topic)?;
+        if !M::TOPICS.contains(&topic) {
+            bail!("bus topic `{topic}` does not carry {}", M::TYPE_NAME);
+        }
+        let key = format!("{}/{source}/{topic}", self.key_prefix);
         let mut payload = vec![0u8; M::CDR_SIZE + CDR_LE_HEADER.len()];
         let n = message
             .encode_cdr_encapsulated(&mut payload)

@@ -12,6 +12,7 @@
 //! formation centre is published (source = SOURCE_QUASI_STATIC).
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use slung_proto::AnyMessage;
 use slung_proto::msg::{LoadPoseEstimate as ProtoEstimate, MarkerObservation as ProtoObservation, PeerStatus};
 
 use super::config::{CameraConfig, EstimatorTuning};
@@ -112,6 +113,21 @@ impl Estimation {
     fn index(&self, drone_id: u8) -> Option<usize> {
         let i = usize::from(drone_id).checked_sub(1)?;
         (i < self.drones).then_some(i)
+    }
+
+    /// Feeds one message the estimation takes (this drone's position and attitude, a peer's
+    /// status, any drone's marker observation, aged by `timestamp - timestamp_sample`), as
+    /// received by `now_us`; anything else is ignored. The daemon feeds it its logged messages at
+    /// each core step's time, and so does the replay of its log: the same estimates come out.
+    pub fn take(&mut self, now_us: u64, message: &AnyMessage) {
+        match message {
+            AnyMessage::VehicleLocalPosition(p) => self.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]),
+            AnyMessage::VehicleAttitude(a) => self.own_attitude(a.q),
+            AnyMessage::VehicleOdometry(o) => self.own_attitude(o.q),
+            AnyMessage::PeerStatus(s) => self.peer(now_us, s),
+            AnyMessage::MarkerObservation(o) => self.marker(now_us, o, o.timestamp.saturating_sub(o.timestamp_sample)),
+            _ => {}
+        }
     }
 
     /// This drone's attitude.

@@ -20,6 +20,10 @@ use super::{camera, gcs};
 use crate::core::{Accepted, Core, GroundCommand, Inputs};
 use crate::log::{Event, Level};
 
+/// Where a motion-capture system publishes the load's pose on the bus: `<prefix>/mocap/vehicle_mocap_odometry`.
+pub const MOCAP_SOURCE: &str = "mocap";
+pub const MOCAP_TOPIC: &str = "vehicle_mocap_odometry";
+
 /// `slungd --config FILE` (and `slung-hil daemon --config FILE`): validates the file, then [`run`].
 pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
     let (config, text) = DaemonConfig::read(path)?;
@@ -89,6 +93,7 @@ struct Links {
     peer_markers: Receiver<Received>,
     peer_phases: Receiver<Received>,
     ground: Receiver<Received>,
+    mocap: Receiver<Received>,
     camera: Option<Receiver<MarkerObservation>>,
 }
 
@@ -142,6 +147,7 @@ impl Daemon {
             peer_markers: bus.subscribe("*", "marker_observation").await?,
             peer_phases: bus.subscribe("*", "flight_phase").await?,
             ground: bus.subscribe("gcs", "ground_command").await?,
+            mocap: bus.subscribe(MOCAP_SOURCE, MOCAP_TOPIC).await?,
             camera,
         };
         let mut sigterm = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
@@ -159,6 +165,8 @@ impl Daemon {
         }
 
         let mut inputs = Inputs::default();
+        // What arrived for the estimation since the last step (see `Estimation::take`).
+        let mut estimation_inputs: Vec<AnyMessage> = Vec::new();
         let mut wake_us = 0u64;
         let mut ap_clock = AutopilotClock::default();
         let mut latency = Latency::default();
@@ -172,14 +180,15 @@ impl Daemon {
                 _ = sigterm.recv() => stop = true,
                 _ = sigint.recv() => stop = true,
                 Some(t) = links.telemetry.recv() => {
-                    self.telemetry(t, &mut inputs, &mut ap_clock, &mut latency, &mut estimation, &mut log);
+                    self.telemetry(t, &mut inputs, &mut ap_clock, &mut latency, &mut estimation_inputs, &mut log);
                 }
-                Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation, &mut log),
+                Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation_inputs, &mut log),
                 Some(r) = links.ground.recv() => self.ground(r, &mut inputs, &mut log),
-                Some(r) = links.peer_markers.recv() => self.peer_marker(r, &mut estimation, &mut log),
+                Some(r) = links.peer_markers.recv() => self.peer_marker(r, &mut estimation_inputs, &mut log),
                 Some(r) = links.peer_phases.recv() => self.peer_phase(r, &mut log),
+                Some(r) = links.mocap.recv() => self.mocap(r, &mut log),
                 Some(o) = recv_opt(&mut links.camera) => {
-                    self.own_marker(o, &ap_clock, &bus, &mut estimation, &mut log).await;
+                    self.own_marker(o, &ap_clock, &bus, &mut estimation_inputs, &mut log).await;
                 }
                 _ = estimate_tick.tick() => {
                     if let Some(e) = estimation.estimate(self.clock.now_us()) {
@@ -199,10 +208,17 @@ impl Daemon {
             }
             // Everything else already waiting goes into the same step.
             while let Ok(t) = links.telemetry.try_recv() {
-                self.telemetry(t, &mut inputs, &mut ap_clock, &mut latency, &mut estimation, &mut log);
+                self.telemetry(
+                    t,
+                    &mut inputs,
+                    &mut ap_clock,
+                    &mut latency,
+                    &mut estimation_inputs,
+                    &mut log,
+                );
             }
             while let Ok(r) = links.peers.try_recv() {
-                self.peer(r, &mut inputs, &mut estimation, &mut log);
+                self.peer(r, &mut inputs, &mut estimation_inputs, &mut log);
             }
             while let Ok(r) = links.ground.try_recv() {
                 self.ground(r, &mut inputs, &mut log);
@@ -247,6 +263,11 @@ impl Daemon {
             }
 
             let now_us = self.clock.now_us();
+            // The estimation takes what arrived at the step's time, as the core does: so the
+            // log's core_step times replay it too.
+            for m in estimation_inputs.drain(..) {
+                estimation.take(now_us, &m);
+            }
             // Marks which logged inputs this step read: what makes the log replayable.
             log.log(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), 0);
             let out = core.step(now_us, &inputs);
@@ -332,14 +353,13 @@ impl Daemon {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn telemetry(
         &self,
         t: Telemetry,
         inputs: &mut Inputs,
         ap_clock: &mut AutopilotClock,
         latency: &mut Latency,
-        estimation: &mut Estimation,
+        estimation_inputs: &mut Vec<AnyMessage>,
         log: &mut UlogSink,
     ) {
         let now_us = self.clock.now_us();
@@ -347,28 +367,24 @@ impl Daemon {
             Telemetry::LocalPosition(p) => {
                 latency.telemetry_in(Instant::now());
                 ap_clock.saw(p.timestamp, now_us);
-                estimation.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]);
             }
-            Telemetry::Attitude(a) => {
-                ap_clock.saw(a.timestamp, now_us);
-                estimation.own_attitude(a.q);
-            }
-            Telemetry::Odometry(o) => {
-                ap_clock.saw(o.timestamp, now_us);
-                estimation.own_attitude(o.q);
-            }
+            Telemetry::Attitude(a) => ap_clock.saw(a.timestamp, now_us),
+            Telemetry::Odometry(o) => ap_clock.saw(o.timestamp, now_us),
             Telemetry::Status(_) | Telemetry::LandDetected(_) | Telemetry::Battery(_) | Telemetry::Ack(_) => {}
         }
-        self.accept(AnyMessage::from(t), inputs, log);
+        let message = AnyMessage::from(t);
+        estimation_inputs.push(message);
+        self.accept(message, inputs, log);
     }
 
-    fn peer(&self, r: Received, inputs: &mut Inputs, estimation: &mut Estimation, log: &mut UlogSink) {
+    fn peer(&self, r: Received, inputs: &mut Inputs, estimation_inputs: &mut Vec<AnyMessage>, log: &mut UlogSink) {
         if r.source == self.me {
             return;
         }
-        let AnyMessage::PeerStatus(s) = r.message else { return };
-        estimation.peer(self.clock.now_us(), &s);
-        self.accept(r.message, inputs, log);
+        if let AnyMessage::PeerStatus(_) = r.message {
+            estimation_inputs.push(r.message);
+            self.accept(r.message, inputs, log);
+        }
     }
 
     fn ground(&self, r: Received, inputs: &mut Inputs, log: &mut UlogSink) {
@@ -377,16 +393,27 @@ impl Daemon {
         }
     }
 
-    fn peer_marker(&self, r: Received, estimation: &mut Estimation, log: &mut UlogSink) {
+    fn peer_marker(&self, r: Received, estimation_inputs: &mut Vec<AnyMessage>, log: &mut UlogSink) {
         if r.source == self.me {
             return;
         }
         let AnyMessage::MarkerObservation(o) = r.message else {
             return;
         };
-        let age_us = o.timestamp.saturating_sub(o.timestamp_sample);
-        estimation.marker(self.clock.now_us(), &o, age_us);
-        log.log(&AnyMessage::MarkerObservation(o), o.drone_id);
+        log.log(&r.message, o.drone_id);
+        estimation_inputs.push(r.message);
+    }
+
+    /// The load's motion-capture pose, where a lab streams one: logged on arrival (stamped with
+    /// our clock, as the estimates are) so a replay can score the estimation against it. Nothing
+    /// on board uses it.
+    fn mocap(&self, r: Received, log: &mut UlogSink) {
+        let AnyMessage::VehicleOdometry(mut o) = r.message else {
+            return;
+        };
+        let now_us = self.clock.now_us();
+        (o.timestamp, o.timestamp_sample) = (now_us, now_us);
+        log.log_on(MOCAP_TOPIC, &AnyMessage::VehicleOdometry(o), 0);
     }
 
     fn peer_phase(&self, r: Received, log: &mut UlogSink) {
@@ -402,16 +429,16 @@ impl Daemon {
         mut o: MarkerObservation,
         ap_clock: &AutopilotClock,
         bus: &Bus,
-        estimation: &mut Estimation,
+        estimation_inputs: &mut Vec<AnyMessage>,
         log: &mut UlogSink,
     ) {
-        let now_us = self.clock.now_us();
-        let autopilot_now = ap_clock.now_us(now_us).unwrap_or(o.timestamp_sample);
-        let age_us = autopilot_now.saturating_sub(o.timestamp_sample);
-        estimation.marker(now_us, &o, age_us);
-        // Peers age it by timestamp - timestamp_sample, both on our autopilot's clock.
+        let autopilot_now = ap_clock.now_us(self.clock.now_us()).unwrap_or(o.timestamp_sample);
+        // Its age is timestamp - timestamp_sample, both on our autopilot's clock, for the peers
+        // and for our own estimation alike.
         o.timestamp = autopilot_now.max(o.timestamp_sample);
-        log.log(&AnyMessage::MarkerObservation(o), o.drone_id);
+        let message = AnyMessage::MarkerObservation(o);
+        log.log(&message, o.drone_id);
+        estimation_inputs.push(message);
         self.publish(bus, &o).await;
     }
 }

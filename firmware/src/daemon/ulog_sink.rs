@@ -65,6 +65,13 @@ impl UlogSink {
         }
     }
 
+    /// Logs one message on another of its type's topics (`vehicle_mocap_odometry`).
+    pub fn log_on(&mut self, topic: &'static str, message: &AnyMessage, multi_id: u8) {
+        if let Err(e) = self.log.log_any_on(topic, message, multi_id) {
+            self.fail(&format!("{e}"));
+        }
+    }
+
     /// A text line (level as syslog: 6 info, 4 warning, 3 error).
     pub fn text(&mut self, level: u8, timestamp_us: u64, text: &str) {
         if let Err(e) = self.log.text(level, timestamp_us, text) {

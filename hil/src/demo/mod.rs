@@ -26,12 +26,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use slung_firmware::Phase;
+use slung_firmware::daemon::run::{MOCAP_SOURCE, MOCAP_TOPIC};
 use slung_firmware::daemon::{Bus, Received};
 use slung_host_sim::px4::{CameraFeed, Fleet, Link, PtyLink, RcSwitch};
 use slung_host_sim::serve::{RealtimeSim, SimRequest};
 use slung_host_sim::world::World;
 use slung_proto::AnyMessage;
-use slung_proto::msg::GroundCommand as GroundCommandMsg;
+use slung_proto::msg::{GroundCommand as GroundCommandMsg, VehicleOdometry};
 use tokio::sync::mpsc;
 
 use daemons::Daemon;
@@ -89,6 +90,9 @@ pub struct Flight {
 
 /// Interval of the main loop.
 const TICK: Duration = Duration::from_millis(20);
+/// The lab's motion capture of the load, as the ground station streams it to the drones for
+/// their flight logs (what `replay` scores the estimation against).
+const MOCAP_PERIOD_S: f64 = 0.1;
 /// A drone not heard from for this long is taken as lost by the operator.
 const ALIVE_WITHIN_S: f64 = 1.0;
 /// After the last drone has landed and disarmed, keep recording this long.
@@ -266,6 +270,7 @@ async fn ground_station(
     let mut interval = tokio::time::interval(TICK);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut next_sample_s = 0.0;
+    let mut next_mocap_s = 0.0;
     let mut next_view_s = 0.0;
     let mut done_since: Option<f64> = None;
     let mut timed_out = false;
@@ -276,6 +281,14 @@ async fn ground_station(
             rec.truth(t_s, truth);
         }
         drain(&mut subs, &mut rec, t_s);
+        if t_s >= next_mocap_s {
+            next_mocap_s = t_s + MOCAP_PERIOD_S;
+            if let Some((_, truth)) = rec.truth.last() {
+                bus.publish_on(MOCAP_SOURCE, MOCAP_TOPIC, &mocap(&truth.load))
+                    .await
+                    .context("publishing the load's motion-capture pose")?;
+            }
+        }
         inject_faults(&mut faults, &rec, t_s, sim, daemons);
 
         let views: Vec<DroneView> = (1..=n)
@@ -387,5 +400,22 @@ fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &Rea
                 });
             }
         }
+    }
+}
+
+/// The load's true pose as a motion-capture system reports it (noise-free here).
+fn mocap(load: &slung_host_sim::px4::truth::BodyTruth) -> VehicleOdometry {
+    let f = |v: [f64; 3]| v.map(|x| x as f32);
+    VehicleOdometry {
+        pose_frame: VehicleOdometry::POSE_FRAME_NED,
+        position: f(load.position_ned_m),
+        q: load.q_wxyz.map(|x| x as f32),
+        velocity_frame: VehicleOdometry::VELOCITY_FRAME_NED,
+        velocity: f(load.velocity_ned_m_s),
+        angular_velocity: [f32::NAN; 3],
+        position_variance: [f32::NAN; 3],
+        orientation_variance: [f32::NAN; 3],
+        velocity_variance: [f32::NAN; 3],
+        ..VehicleOdometry::default()
     }
 }

@@ -6,6 +6,7 @@ pub mod csv;
 pub mod musls_stream;
 pub mod plots;
 pub mod rerun;
+pub mod score;
 pub mod stream;
 pub mod summary;
 
@@ -67,7 +68,9 @@ pub fn replay(path: &Path, realtime: bool) -> Result<ReplaySummary> {
             let due = wall + std::time::Duration::from_micros(t_us.saturating_sub(log));
             std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
         };
-        summary.differences = rerun::rerun_file(path, &mut pace)?;
+        let rerun = rerun::rerun_file(path, &mut pace)?;
+        summary.differences = rerun.differences;
+        summary.estimator = rerun.estimator;
     }
     Ok(summary)
 }

@@ -6,18 +6,32 @@
 //! the replay files them with the daemon's own rule ([`Inputs::accept`]) and steps a core built
 //! from the same configuration at the same times. The outputs logged after a step, up to the next
 //! one, are compared with what the re-run step returned, message by message and byte for byte.
+//!
+//! The estimation is re-run the same way: the daemon feeds it what arrived at each step's time
+//! ([`Estimation::take`]), so the replay does too, and each logged `load_pose_estimate` is
+//! compared with the re-run estimation's at the same time (channel `load_pose_estimate`). The core
+//! is fed the logged estimate, so a difference there does not spread to the other channels.
+//!
+//! Where the log holds the load's motion-capture pose (`vehicle_mocap_odometry`, which the daemon
+//! logs when a lab streams it), the re-run estimates are also scored against it ([`score`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, anyhow, bail};
 use serde::Serialize;
+use slung_firmware::Phase;
 use slung_firmware::core::{Core, Inputs, Outputs};
 use slung_firmware::daemon::DaemonConfig;
+use slung_firmware::daemon::estimation::Estimation;
+use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_firmware::daemon::ulog_sink::CONFIG_INFO_KEY;
 use slung_proto::AnyMessage;
+use slung_proto::msg::{LoadPoseEstimate, VehicleOdometry};
 use slung_proto::ulog::stream::StreamParser;
 use slung_proto::ulog::{InfoValue, UlogMessage};
+
+use super::score::{self, EstimatorScore};
 
 /// One output channel (a topic the core writes): how many messages each side has and how many
 /// of them are the same bytes.
@@ -46,23 +60,38 @@ pub struct Differences {
     pub channels: BTreeMap<&'static str, Channel>,
 }
 
-/// What the re-run reads of a slungd log: its configuration and its messages in file order.
+/// What the re-run found: the differences, and the estimation against the log's truth when it
+/// has one.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rerun {
+    pub differences: Differences,
+    pub estimator: Option<EstimatorScore>,
+}
+
+/// What the re-run reads of a slungd log: its configuration, its messages in file order, and the
+/// load's motion-capture poses.
 struct DaemonLog {
     config_toml: String,
     messages: Vec<AnyMessage>,
+    mocap: Vec<VehicleOdometry>,
 }
 
 /// Re-runs the core on the slungd log `bytes` (named `source` in errors). `pace` is called with
 /// each step's time before it runs (`--realtime` sleeps there). A log without a slungd
 /// configuration gives empty differences.
-pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Differences> {
+pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Rerun> {
     let Some(log) = daemon_log(bytes, source)? else {
-        return Ok(Differences::default());
+        return Ok(Rerun::default());
     };
     let config = DaemonConfig::from_toml(&log.config_toml)
         .map_err(|(key, problem)| anyhow!("{source}: the logged {CONFIG_INFO_KEY}: {key}: {problem}"))?;
     let me = config.core.drone_id;
+    let mut estimation = Estimation::new(&config.core, config.camera.as_ref(), &config.estimator);
     let mut core = Core::new(config.core).map_err(|e| anyhow!("{source}: the logged core configuration: {e}"))?;
+    let mut estimation_inputs: Vec<AnyMessage> = Vec::new();
+    // The re-run estimates, each with whether our phase then is one the scoring counts.
+    let mut estimates: Vec<(LoadPoseEstimate, bool)> = Vec::new();
+    let mut phase = Phase::Setup;
 
     let mut differences = Differences {
         core_steps: Some(0),
@@ -79,24 +108,47 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Di
             }
             logged.clear();
             pace(s.timestamp);
+            for m in estimation_inputs.drain(..) {
+                estimation.take(s.timestamp, &m);
+            }
             let out = core.step(s.timestamp, &inputs);
             step = Some((s.timestamp, outputs_of(out)));
             inputs = Inputs::default();
             *differences.core_steps.get_or_insert(0) += 1;
         } else if is_own_output(message, me) {
+            if let AnyMessage::FlightPhase(p) = message {
+                phase = Phase::from_code(p.phase).unwrap_or(phase);
+            }
             logged.push(*message);
         } else {
+            if let AnyMessage::LoadPoseEstimate(e) = message {
+                let rerun_estimate = estimation.estimate(e.timestamp);
+                if let Some(r) = rerun_estimate {
+                    estimates.push((r, crate::demo::record::scored(phase)));
+                }
+                let replayed = rerun_estimate.map(AnyMessage::from);
+                compare(
+                    &mut differences.channels,
+                    e.timestamp,
+                    replayed.as_slice(),
+                    std::slice::from_ref(message),
+                );
+            }
             inputs.accept(message, me);
+            estimation_inputs.push(*message);
         }
     }
     if let Some((at_us, replayed)) = step {
         compare(&mut differences.channels, at_us, &replayed, &logged);
     }
-    Ok(differences)
+    Ok(Rerun {
+        differences,
+        estimator: score::score(&estimates, &log.mocap),
+    })
 }
 
 /// [`rerun`] on a file; errors name it.
-pub fn rerun_file(path: &Path, pace: &mut dyn FnMut(u64)) -> Result<Differences> {
+pub fn rerun_file(path: &Path, pace: &mut dyn FnMut(u64)) -> Result<Rerun> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
     rerun(&bytes, &path.display().to_string(), pace)
 }
@@ -105,9 +157,11 @@ pub fn rerun_file(path: &Path, pace: &mut dyn FnMut(u64)) -> Result<Differences>
 /// without a slungd configuration. Errors name `source` and the byte offset.
 fn daemon_log(bytes: &[u8], source: &str) -> Result<Option<DaemonLog>> {
     let mut parser: StreamParser = StreamParser::new();
-    let mut subscriptions: BTreeMap<u16, &'static str> = BTreeMap::new();
+    // msg_id -> (type name, whether it is the mocap topic)
+    let mut subscriptions: BTreeMap<u16, (&'static str, bool)> = BTreeMap::new();
     let mut config_toml: Option<String> = None;
     let mut messages = Vec::new();
+    let mut mocap = Vec::new();
     let mut failure: Option<anyhow::Error> = None;
     parser.push(bytes, |item| {
         if failure.is_some() {
@@ -136,17 +190,18 @@ fn daemon_log(bytes: &[u8], source: &str) -> Result<Option<DaemonLog>> {
             },
             UlogMessage::AddLogged { msg_id, name, .. } => {
                 if let Some(type_name) = AnyMessage::type_of_topic(name) {
-                    subscriptions.insert(msg_id, type_name);
+                    subscriptions.insert(msg_id, (type_name, name == MOCAP_TOPIC));
                 }
             }
             // Only a slungd log (its configuration comes first) is decoded: another logger's
             // topics may share our names with other fields.
             UlogMessage::Data { .. } if config_toml.is_none() => {}
             UlogMessage::Data { msg_id, data } => {
-                let Some(type_name) = subscriptions.get(&msg_id) else {
+                let Some(&(type_name, is_mocap)) = subscriptions.get(&msg_id) else {
                     return;
                 };
                 match AnyMessage::decode_ulog(type_name, data) {
+                    Ok(AnyMessage::VehicleOdometry(o)) if is_mocap => mocap.push(o),
                     Ok(m) => messages.push(m),
                     Err(e) => {
                         failure = Some(anyhow!(
@@ -168,7 +223,11 @@ fn daemon_log(bytes: &[u8], source: &str) -> Result<Option<DaemonLog>> {
     {
         bail!("{source}: {e}");
     }
-    Ok(config_toml.map(|config_toml| DaemonLog { config_toml, messages }))
+    Ok(config_toml.map(|config_toml| DaemonLog {
+        config_toml,
+        messages,
+        mocap,
+    }))
 }
 
 /// The messages the daemon logs after a step, in the order it logs them.
@@ -271,7 +330,9 @@ mod tests {
 
     #[test]
     fn an_untouched_log_re_runs_identically() {
-        let d = rerun(&written_as_the_daemon_does(&mut |_, _| {}), "ok.ulg", &mut |_| {}).expect("re-runs");
+        let d = rerun(&written_as_the_daemon_does(&mut |_, _| {}), "ok.ulg", &mut |_| {})
+            .expect("re-runs")
+            .differences;
         assert_eq!(d.core_steps, Some(200));
         assert!(!d.channels.is_empty(), "the core said something in 200 steps");
         for (topic, c) in &d.channels {
@@ -299,7 +360,7 @@ mod tests {
         };
         let log = written_as_the_daemon_does(&mut tamper);
         assert!(cleared > 0, "the core had outputs at step 170 to leave out");
-        let d = rerun(&log, "tampered.ulg", &mut |_| {}).expect("re-runs");
+        let d = rerun(&log, "tampered.ulg", &mut |_| {}).expect("re-runs").differences;
         let setpoints = &d.channels["trajectory_setpoint"];
         assert_eq!(setpoints.first_mismatch_us, Some(1_000 + 150 * 20_000), "{setpoints:?}");
         let logged: usize = d.channels.values().map(|c| c.logged).sum();
@@ -316,9 +377,9 @@ mod tests {
     #[test]
     fn a_log_that_is_not_slungd_s_has_no_differences_and_a_cut_one_names_the_offset() {
         let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/px4-ulog/sample.ulg");
-        let d = rerun_file(&data, &mut |_| {}).expect("PX4's log reads");
-        assert_eq!(d, Differences::default());
-        assert_eq!(serde_json::to_string(&d).unwrap(), "{}");
+        let r = rerun_file(&data, &mut |_| {}).expect("PX4's log reads");
+        assert_eq!(r, Rerun::default());
+        assert_eq!(serde_json::to_string(&r.differences).unwrap(), "{}");
 
         let log = written_as_the_daemon_does(&mut |_, _| {});
         let cut = &log[..log.len() - 3];

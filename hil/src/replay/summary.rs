@@ -9,6 +9,7 @@ use serde::Serialize;
 use slung_proto::ulog::file::UlogFile;
 
 use super::rerun::Differences;
+use super::score::EstimatorScore;
 use super::{LogFormat, musls_stream};
 use crate::logs::{musls, tlog};
 
@@ -27,6 +28,9 @@ pub struct ReplaySummary {
     pub topics: Vec<TopicCount>,
     /// Filled by [`super::replay`] for a slungd log; `{}` otherwise.
     pub differences: Differences,
+    /// The estimation re-run against the log's truth, where it has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<EstimatorScore>,
 }
 
 fn count<'a>(keys: impl Iterator<Item = (&'a str, u32)>) -> Vec<TopicCount> {
@@ -65,6 +69,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 duration_s,
                 topics,
                 differences: Differences::default(),
+                estimator: None,
             })
         }
         LogFormat::Tlog => {
@@ -75,6 +80,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 duration_s: log.duration_s(),
                 topics,
                 differences: Differences::default(),
+                estimator: None,
             })
         }
         LogFormat::Musls => {
@@ -86,6 +92,7 @@ pub fn summarize(path: &Path) -> Result<ReplaySummary> {
                 duration_s: log.duration_s(),
                 topics,
                 differences: Differences::default(),
+                estimator: None,
             })
         }
     }
