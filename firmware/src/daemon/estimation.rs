@@ -131,14 +131,14 @@ impl Estimation {
     }
 
     /// This drone's attitude.
-    pub fn own_attitude(&mut self, q: [f32; 4]) {
+    fn own_attitude(&mut self, q: [f32; 4]) {
         if let (Some(i), Some(q)) = (self.index(self.drone_id), quat(q)) {
             self.tracks[i].q_ned_frd = Some(q);
         }
     }
 
     /// This drone's local position and velocity (autopilot local NED).
-    pub fn own_position(&mut self, now_us: u64, local_ned_m: [f32; 3], vel_ned_m_s: [f32; 3]) {
+    fn own_position(&mut self, now_us: u64, local_ned_m: [f32; 3], vel_ned_m_s: [f32; 3]) {
         let Some(i) = self.index(self.drone_id) else { return };
         let pos = v3(local_ned_m) + self.origin_ned_m;
         let vel = v3(vel_ned_m_s).map(|v| if v.is_finite() { v } else { 0.0 });
@@ -152,7 +152,7 @@ impl Estimation {
     }
 
     /// A peer's status: its world position, velocity and yaw.
-    pub fn peer(&mut self, now_us: u64, status: &PeerStatus) {
+    fn peer(&mut self, now_us: u64, status: &PeerStatus) {
         let Some(i) = self.index(status.drone_id) else { return };
         if status.drone_id == self.drone_id {
             return;
@@ -198,7 +198,7 @@ impl Estimation {
     }
 
     /// A marker observation (own camera or a peer's), captured `age_us` before `now_us`.
-    pub fn marker(&mut self, now_us: u64, obs: &ProtoObservation, age_us: u64) {
+    fn marker(&mut self, now_us: u64, obs: &ProtoObservation, age_us: u64) {
         let Some(i) = self.index(obs.drone_id) else { return };
         let Some(est) = &mut self.estimator else { return };
         let track = &self.tracks[i];

@@ -93,10 +93,8 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
     let mut estimates: Vec<(LoadPoseEstimate, bool)> = Vec::new();
     let mut phase = Phase::Setup;
 
-    let mut differences = Differences {
-        core_steps: Some(0),
-        channels: BTreeMap::new(),
-    };
+    let mut differences = Differences::default();
+    let mut core_steps = 0;
     let mut inputs = Inputs::default();
     // The step under comparison: its time, what the re-run returned and what the log holds.
     let mut step: Option<(u64, Vec<AnyMessage>)> = None;
@@ -114,7 +112,7 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             let out = core.step(s.timestamp, &inputs);
             step = Some((s.timestamp, outputs_of(out)));
             inputs = Inputs::default();
-            *differences.core_steps.get_or_insert(0) += 1;
+            core_steps += 1;
         } else if is_own_output(message, me) {
             if let AnyMessage::FlightPhase(p) = message {
                 phase = Phase::from_code(p.phase).unwrap_or(phase);
@@ -141,6 +139,7 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
     if let Some((at_us, replayed)) = step {
         compare(&mut differences.channels, at_us, &replayed, &logged);
     }
+    differences.core_steps = Some(core_steps);
     Ok(Rerun {
         differences,
         estimator: score::score(&estimates, &log.mocap),

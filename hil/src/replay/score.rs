@@ -6,6 +6,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 use slung_proto::msg::{LoadPoseEstimate, VehicleOdometry};
 
+use crate::demo::record::{attitude_error_deg, rms};
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EstimatorScore {
     pub pos_rms_m: f64,
@@ -50,22 +52,23 @@ fn truth_at(truth: &[VehicleOdometry], t_us: u64) -> Option<(Vector3<f64>, UnitQ
 pub fn score(estimates: &[(LoadPoseEstimate, bool)], truth: &[VehicleOdometry]) -> Option<EstimatorScore> {
     let mut truth = truth.to_vec();
     truth.sort_by_key(|s| s.timestamp);
-    let (mut pos_sq, mut att_sq, mut n) = (0.0, 0.0, 0usize);
-    for (e, scored) in estimates {
-        if !scored || e.source == LoadPoseEstimate::SOURCE_NONE {
-            continue;
-        }
-        let Some((pos, q)) = truth_at(&truth, e.timestamp_sample) else {
-            continue;
-        };
-        pos_sq += (v3(e.position) - pos).norm_squared();
-        att_sq += quat(e.q).angle_to(&q).to_degrees().powi(2);
-        n += 1;
-    }
-    (n > 0).then(|| EstimatorScore {
-        pos_rms_m: (pos_sq / n as f64).sqrt(),
-        att_rms_deg: (att_sq / n as f64).sqrt(),
-        samples: n,
+    // (position error m, attitude error deg) of each scored estimate, as the demo measures them.
+    let errors: Vec<(f64, f64)> = estimates
+        .iter()
+        .filter(|(e, scored)| *scored && e.source != LoadPoseEstimate::SOURCE_NONE)
+        .filter_map(|(e, _)| {
+            let (pos, q) = truth_at(&truth, e.timestamp_sample)?;
+            let q_wxyz = [q.w, q.i, q.j, q.k];
+            Some((
+                (v3(e.position) - pos).norm(),
+                attitude_error_deg(e.q.map(f64::from), q_wxyz),
+            ))
+        })
+        .collect();
+    Some(EstimatorScore {
+        pos_rms_m: rms(errors.iter().map(|e| e.0))?,
+        att_rms_deg: rms(errors.iter().map(|e| e.1))?,
+        samples: errors.len(),
     })
 }
 
