@@ -490,6 +490,53 @@ impl CoreConfig {
     }
 }
 
+/// `[estimator]`: optional tuning on top of `EstimatorConfig::new`'s defaults.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorTuning {
+    /// How often load_pose_estimate is computed and published.
+    pub publish_rate_hz: f64,
+    /// Mahalanobis gate (chi-square, 6 dof); unset: the filter's default (99.9 %).
+    pub gate_chi2: Option<f64>,
+    /// Without an accepted observation for this long the estimate is invalid; unset: the
+    /// filter's default (1 s).
+    pub max_coast_s: Option<f64>,
+    /// Principal moments of inertia of the load (FRD axes); its mass is `core.formation.load_mass_kg`.
+    pub load_inertia_kg_m2: [f64; 3],
+    /// Height of the marker's centre above the load's centre.
+    pub marker_height_m: f64,
+    /// Corner detection noise (1 sigma per axis).
+    pub pixel_sigma_px: f64,
+    /// The drones' own position error (1 sigma per axis).
+    pub drone_pos_sigma_m: f64,
+    /// The drones' own attitude error (1 sigma per axis), peers' included (their PeerStatus
+    /// attitude is up to 100 ms old).
+    pub drone_att_sigma_rad: f64,
+    /// Error of the cable model's acceleration, m/s^2/sqrt(Hz).
+    pub cable_accel_m_s2_rt_hz: f64,
+    /// Error of the cable model's angular acceleration, rad/s^2/sqrt(Hz).
+    pub cable_ang_accel_rad_s2_rt_hz: f64,
+}
+
+impl Default for EstimatorTuning {
+    fn default() -> Self {
+        Self {
+            publish_rate_hz: 10.0,
+            gate_chi2: None,
+            max_coast_s: None,
+            // The thesis load (the formation's default mass): a solid 1.62 kg box of
+            // 0.3 x 0.3 x 0.2 m with the marker on its top face.
+            load_inertia_kg_m2: [0.017_55, 0.017_55, 0.0243],
+            marker_height_m: 0.1,
+            pixel_sigma_px: 1.0,
+            drone_pos_sigma_m: 0.05,
+            drone_att_sigma_rad: 0.03,
+            cable_accel_m_s2_rt_hz: 1.0,
+            cable_ang_accel_rad_s2_rt_hz: 3.0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

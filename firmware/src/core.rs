@@ -187,6 +187,20 @@ impl Outputs {
         self.events_dropped = 0;
     }
 
+    /// The step's messages in the one order they are sent and logged (the daemon, a log's
+    /// replay and a lockstep flight alike): vehicle commands, offboard control mode (before the
+    /// setpoint it goes with), trajectory setpoint, peer status, flight phase, formation reference.
+    pub fn messages(&self) -> impl Iterator<Item = AnyMessage> + '_ {
+        self.vehicle_commands
+            .iter()
+            .map(|&c| AnyMessage::VehicleCommand(c))
+            .chain(self.offboard_control_mode.map(AnyMessage::OffboardControlMode))
+            .chain(self.trajectory_setpoint.map(AnyMessage::TrajectorySetpoint))
+            .chain(self.peer_status.map(AnyMessage::PeerStatus))
+            .chain(self.flight_phase.map(AnyMessage::FlightPhase))
+            .chain(self.formation_reference.map(AnyMessage::FormationReference))
+    }
+
     pub fn event(&mut self, event: Event) {
         if self.events.push(event).is_err() {
             self.events_dropped = self.events_dropped.saturating_add(1);
@@ -235,6 +249,9 @@ pub struct Core {
     position_ned: Option<Vector3<f32>>,
     velocity_ned: Vector3<f32>,
     yaw_rad: f32,
+    /// The autopilot's attitude (w, x, y, z), once it has sent one: the peers' estimators place
+    /// this drone's marker observations with it.
+    attitude_q: Option<[f32; 4]>,
     landed: bool,
     battery_remaining: f32,
     alarms: Alarms,
@@ -283,6 +300,7 @@ impl Core {
             position_ned: None,
             velocity_ned: Vector3::zeros(),
             yaw_rad: 0.0,
+            attitude_q: None,
             landed: true,
             battery_remaining: -1.0,
             alarms: Alarms::default(),
@@ -421,6 +439,7 @@ impl Core {
             self.session.handle_telemetry(now_us, a.timestamp, out);
             if a.q.iter().all(|v| v.is_finite()) {
                 self.yaw_rad = yaw_of(&a.q);
+                self.attitude_q = Some(a.q);
             }
         }
         if let Some(p) = &inputs.local_position {
@@ -443,6 +462,7 @@ impl Core {
                 self.position_ned = Some(Vector3::from(o.position) + self.origin_ned);
                 if o.q.iter().all(|v| v.is_finite()) {
                     self.yaw_rad = yaw_of(&o.q);
+                    self.attitude_q = Some(o.q);
                 }
                 if o.velocity_frame == 1 && finite3(&o.velocity) {
                     self.velocity_ned = Vector3::from(o.velocity);
@@ -887,7 +907,9 @@ impl Core {
         set(PeerStatus::HEALTH_BATTERY, !self.alarms.battery_low);
         set(PeerStatus::HEALTH_OFFBOARD, self.session.in_offboard());
         set(PeerStatus::HEALTH_ARMED, self.session.armed());
+        // The full attitude where known: yaw alone would misplace the markers a tilted drone sees.
         let (s, c) = libm::sincosf(0.5 * self.yaw_rad);
+        let q = self.attitude_q.unwrap_or([c, 0.0, 0.0, s]);
         PeerStatus {
             timestamp: now_us,
             drone_id: self.config.drone_id,
@@ -896,7 +918,7 @@ impl Core {
             ready_flags: self.ready,
             health_flags: health,
             position: self.position_ned.unwrap_or_else(Vector3::zeros).into(),
-            q: [c, 0.0, 0.0, s],
+            q,
             velocity: self.velocity_ned.into(),
             battery_remaining: self.battery_remaining,
         }

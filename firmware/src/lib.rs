@@ -12,6 +12,7 @@ pub mod coordination;
 pub mod core;
 #[cfg(feature = "std")]
 pub mod daemon;
+pub mod estimation;
 pub mod estimator;
 pub mod formation;
 pub mod log;

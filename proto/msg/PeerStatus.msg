@@ -21,6 +21,7 @@ uint8 HEALTH_OFFBOARD=16
 uint8 HEALTH_ARMED=32
 uint8 health_flags
 float32[3] position
+# The drone's attitude (w, x, y, z, FRD to NED): its autopilot's, or its yaw alone before that is known.
 float32[4] q
 float32[3] velocity
 float32 battery_remaining

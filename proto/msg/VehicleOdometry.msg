@@ -2,6 +2,8 @@
 # Comments are stripped; see PX4's msg/VehicleOdometry.msg for the per-field documentation.
 # TOPICS vehicle_odometry vehicle_mocap_odometry vehicle_visual_odometry
 # TOPICS estimator_odometry
+# slung: the load's exact state in a simulated flight (`slung-hil fly --with-truth`).
+# TOPICS load_groundtruth_odometry
 uint64 timestamp
 uint64 timestamp_sample
 uint8 POSE_FRAME_UNKNOWN=0

@@ -51,12 +51,10 @@ impl From<Telemetry> for AnyMessage {
     }
 }
 
-/// Our end of the autopilot link: writes frames as (drone_id, our component).
+/// Our end of the autopilot link: writes [`Framer`]'s frames to it.
 pub struct Autopilot {
     out: mpsc::Sender<Vec<u8>>,
-    header: MavHeader,
-    target_system: u8,
-    target_component: u8,
+    framer: Framer,
 }
 
 /// Who we are and whom we listen to.
@@ -79,13 +77,7 @@ impl Autopilot {
         tokio::spawn(read_frames(link.reader, ids, tx, raw_tap));
         let autopilot = Autopilot {
             out: link.writer,
-            header: MavHeader {
-                system_id: u32::from(ids.drone_id),
-                component_id: ids.our_component,
-                sequence: 0,
-            },
-            target_system: ids.drone_id,
-            target_component: ids.autopilot_component,
+            framer: Framer::new(ids),
         };
         (autopilot, rx)
     }
@@ -95,43 +87,82 @@ impl Autopilot {
         self.out.clone()
     }
 
-    /// Writes one message as a MAVLink 2 frame; a full queue drops it (the link is down or slow).
-    pub fn send(&mut self, message: &MavMessage) {
-        let mut raw = MAVLinkV2MessageRaw::new();
-        raw.serialize_message(self.header, message);
-        self.header.sequence = self.header.sequence.wrapping_add(1);
-        if self.out.try_send(raw.raw_bytes().to_vec()).is_err() {
-            tracing::debug!(
-                message_id = message.message_id(),
-                "autopilot link queue full, frame dropped"
-            );
+    /// A full queue drops the frame (the link is down or slow).
+    fn write(&mut self, frame: Vec<u8>) {
+        if self.out.try_send(frame).is_err() {
+            tracing::debug!("autopilot link queue full, frame dropped");
         }
     }
 
-    /// Our HEARTBEAT: an onboard controller, active.
     pub fn heartbeat(&mut self) {
-        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        let frame = self.framer.heartbeat();
+        self.write(frame);
+    }
+
+    pub fn command(&mut self, command: &VehicleCommand) {
+        match self.framer.command(command) {
+            Ok(frame) => self.write(frame),
+            Err(e) => tracing::warn!(command = command.command, error = %e, "vehicle command not sent"),
+        }
+    }
+
+    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) {
+        let frame = self.framer.setpoint(setpoint, mode);
+        self.write(frame);
+    }
+}
+
+/// The core's outputs to the autopilot as MAVLink 2 frames from (drone_id, our component),
+/// sans-I/O: the daemon writes them to its link, a lockstep flight to an in-memory one.
+pub struct Framer {
+    header: MavHeader,
+    target_system: u8,
+    target_component: u8,
+}
+
+impl Framer {
+    pub fn new(ids: Ids) -> Self {
+        Self {
+            header: MavHeader {
+                system_id: u32::from(ids.drone_id),
+                component_id: ids.our_component,
+                sequence: 0,
+            },
+            target_system: ids.drone_id,
+            target_component: ids.autopilot_component,
+        }
+    }
+
+    /// One message as a MAVLink 2 frame, with the next sequence number.
+    pub fn frame(&mut self, message: &MavMessage) -> Vec<u8> {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message(self.header, message);
+        self.header.sequence = self.header.sequence.wrapping_add(1);
+        raw.raw_bytes().to_vec()
+    }
+
+    /// Our HEARTBEAT: an onboard controller, active.
+    pub fn heartbeat(&mut self) -> Vec<u8> {
+        self.frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: 0,
             mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
             autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
             base_mode: MavModeFlag::empty(),
             system_status: MavState::MAV_STATE_ACTIVE,
             mavlink_version: 3,
-        }));
+        }))
     }
 
     /// A vehicle command as COMMAND_LONG (SET_MESSAGE_INTERVAL included).
-    pub fn command(&mut self, command: &VehicleCommand) {
-        match map::command_to_mavlink(command) {
-            Ok(c) => self.send(&MavMessage::COMMAND_LONG(c)),
-            Err(e) => tracing::warn!(command = command.command, error = %e, "vehicle command not sent"),
-        }
+    pub fn command(&mut self, command: &VehicleCommand) -> Result<Vec<u8>, map::MapError> {
+        let c = map::command_to_mavlink(command)?;
+        Ok(self.frame(&MavMessage::COMMAND_LONG(c)))
     }
 
     /// The setpoint as SET_POSITION_TARGET_LOCAL_NED, masked by the control mode.
-    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) {
+    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) -> Vec<u8> {
         let data = map::setpoint_to_mavlink(setpoint, mode, self.target_system, self.target_component);
-        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(data));
+        self.frame(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(data))
     }
 }
 

@@ -10,7 +10,6 @@ pub mod autopilot;
 pub mod bus;
 pub mod camera;
 pub mod config;
-pub mod estimation;
 pub mod gcs;
 pub mod link;
 pub mod run;

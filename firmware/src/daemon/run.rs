@@ -13,11 +13,11 @@ use tokio::sync::mpsc::Receiver;
 use super::autopilot::{Autopilot, AutopilotClock, Ids, Telemetry};
 use super::bus::{Bus, Received};
 use super::config::{AirborneShutdown, DaemonConfig, LogTarget, LoggingConfig};
-use super::estimation::Estimation;
 use super::stats::Latency;
 use super::ulog_sink::UlogSink;
 use super::{camera, gcs};
 use crate::core::{Accepted, Core, GroundCommand, Inputs};
+use crate::estimation::Estimation;
 use crate::log::{Event, Level};
 
 /// Where a motion-capture system publishes the load's pose on the bus: `<prefix>/mocap/vehicle_mocap_odometry`.
@@ -156,7 +156,15 @@ impl Daemon {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
         tracing::info!(drone_id, autopilot = %cfg.autopilot.connection, "slungd ready");
 
-        let mut estimation = Estimation::new(&cfg.core, cfg.camera.as_ref(), &cfg.estimator);
+        let marker_camera = cfg.camera.as_ref().map(|c| c.marker_camera());
+        let mut estimation = Estimation::new(&cfg.core, marker_camera.as_ref(), &cfg.estimator);
+        if !estimation.is_available() {
+            tracing::warn!(
+                drones = cfg.core.drones,
+                max = crate::estimator::MAX_DRONES,
+                "more drones than the estimator handles: no load estimate"
+            );
+        }
         let mut estimate_tick = tokio::time::interval(Duration::from_secs_f64(1.0 / cfg.estimator.publish_rate_hz));
         let mut sync_tick = tokio::time::interval(Duration::from_secs_f64(cfg.log.sync_interval_s));
         let mut watchdog_tick = tokio::time::interval(watchdog.map_or(Duration::from_secs(3600), |w| w / 2));
@@ -266,7 +274,9 @@ impl Daemon {
             // The estimation takes what arrived at the step's time, as the core does: so the
             // log's core_step times replay it too.
             for m in estimation_inputs.drain(..) {
-                estimation.take(now_us, &m);
+                if let Err(e) = estimation.take(now_us, &m) {
+                    tracing::debug!(error = %e, "marker observation refused");
+                }
             }
             // Marks which logged inputs this step read: what makes the log replayable.
             log.log(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), 0);
@@ -275,36 +285,30 @@ impl Daemon {
             // At least 100 us (no busy loop), at most 100 ms (signals and shutdown are checked here).
             wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
 
-            for c in &out.vehicle_commands {
-                autopilot.command(c);
-                log.log(&AnyMessage::VehicleCommand(*c), 0);
-            }
-            if let Some(mode) = out.offboard_control_mode {
-                last_mode = Some(mode);
-                log.log(&AnyMessage::OffboardControlMode(mode), 0);
-            }
-            if let Some(sp) = out.trajectory_setpoint {
-                if let Some(mode) = &last_mode {
-                    autopilot.setpoint(&sp, mode);
-                    latency.setpoint_out(Instant::now());
+            for message in out.messages() {
+                let multi_id = match message {
+                    AnyMessage::PeerStatus(_) | AnyMessage::FlightPhase(_) => drone_id,
+                    _ => 0,
+                };
+                log.log(&message, multi_id);
+                match message {
+                    AnyMessage::VehicleCommand(c) => autopilot.command(&c),
+                    AnyMessage::OffboardControlMode(mode) => last_mode = Some(mode),
+                    AnyMessage::TrajectorySetpoint(sp) => {
+                        if let Some(mode) = &last_mode {
+                            autopilot.setpoint(&sp, mode);
+                            latency.setpoint_out(Instant::now());
+                        }
+                        self.publish(&bus, &sp).await;
+                    }
+                    AnyMessage::PeerStatus(s) => self.publish(&bus, &s).await,
+                    AnyMessage::FlightPhase(p) => self.publish(&bus, &p).await,
+                    AnyMessage::FormationReference(f) => self.publish(&bus, &f).await,
+                    _ => {}
                 }
-                log.log(&AnyMessage::TrajectorySetpoint(sp), 0);
-                self.publish(&bus, &sp).await;
             }
             if out.heartbeat {
                 autopilot.heartbeat();
-            }
-            if let Some(s) = out.peer_status {
-                log.log(&AnyMessage::PeerStatus(s), drone_id);
-                self.publish(&bus, &s).await;
-            }
-            if let Some(p) = out.flight_phase {
-                log.log(&AnyMessage::FlightPhase(p), drone_id);
-                self.publish(&bus, &p).await;
-            }
-            if let Some(f) = out.formation_reference {
-                log.log(&AnyMessage::FormationReference(f), 0);
-                self.publish(&bus, &f).await;
             }
             for e in &out.events {
                 event(e, now_us, &mut log);

@@ -21,11 +21,11 @@ use std::path::Path;
 use anyhow::{Context, Result, anyhow, bail};
 use serde::Serialize;
 use slung_firmware::Phase;
-use slung_firmware::core::{Core, Inputs, Outputs};
+use slung_firmware::core::{Core, Inputs};
 use slung_firmware::daemon::DaemonConfig;
-use slung_firmware::daemon::estimation::Estimation;
 use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_firmware::daemon::ulog_sink::CONFIG_INFO_KEY;
+use slung_firmware::estimation::Estimation;
 use slung_proto::AnyMessage;
 use slung_proto::msg::{LoadPoseEstimate, VehicleOdometry};
 use slung_proto::ulog::stream::StreamParser;
@@ -86,7 +86,8 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
     let config = DaemonConfig::from_toml(&log.config_toml)
         .map_err(|(key, problem)| anyhow!("{source}: the logged {CONFIG_INFO_KEY}: {key}: {problem}"))?;
     let me = config.core.drone_id;
-    let mut estimation = Estimation::new(&config.core, config.camera.as_ref(), &config.estimator);
+    let marker_camera = config.camera.as_ref().map(|c| c.marker_camera());
+    let mut estimation = Estimation::new(&config.core, marker_camera.as_ref(), &config.estimator);
     let mut core = Core::new(config.core).map_err(|e| anyhow!("{source}: the logged core configuration: {e}"))?;
     let mut estimation_inputs: Vec<AnyMessage> = Vec::new();
     // The re-run estimates, each with whether our phase then is one the scoring counts.
@@ -107,10 +108,11 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             logged.clear();
             pace(s.timestamp);
             for m in estimation_inputs.drain(..) {
-                estimation.take(s.timestamp, &m);
+                // A refused observation is refused in flight too: the estimates still match.
+                let _ = estimation.take(s.timestamp, &m);
             }
             let out = core.step(s.timestamp, &inputs);
-            step = Some((s.timestamp, outputs_of(out)));
+            step = Some((s.timestamp, out.messages().collect()));
             inputs = Inputs::default();
             core_steps += 1;
         } else if is_own_output(message, me) {
@@ -230,16 +232,6 @@ fn daemon_log(bytes: &[u8], source: &str) -> Result<Option<DaemonLog>> {
 }
 
 /// The messages the daemon logs after a step, in the order it logs them.
-fn outputs_of(out: &Outputs) -> Vec<AnyMessage> {
-    let mut messages: Vec<AnyMessage> = out.vehicle_commands.iter().map(|&c| c.into()).collect();
-    messages.extend(out.offboard_control_mode.map(AnyMessage::from));
-    messages.extend(out.trajectory_setpoint.map(AnyMessage::from));
-    messages.extend(out.peer_status.map(AnyMessage::from));
-    messages.extend(out.flight_phase.map(AnyMessage::from));
-    messages.extend(out.formation_reference.map(AnyMessage::from));
-    messages
-}
-
 /// Whether the daemon of drone `me` logged `message` as an output of its core.
 fn is_own_output(message: &AnyMessage, me: u8) -> bool {
     match message {
@@ -318,7 +310,7 @@ mod tests {
             }
             log.log_any(&AnyMessage::CoreStep(CoreStep { timestamp: t }), 0)
                 .expect("logged");
-            let mut outputs = outputs_of(core.step(t, &inputs));
+            let mut outputs: Vec<AnyMessage> = core.step(t, &inputs).messages().collect();
             tamper(i as usize, &mut outputs);
             for m in &outputs {
                 log.log_any(m, 0).expect("logged");

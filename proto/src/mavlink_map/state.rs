@@ -39,6 +39,9 @@ pub fn local_position_from_mavlink(message: &LOCAL_POSITION_NED_DATA) -> Vehicle
         vx: message.vx,
         vy: message.vy,
         vz: message.vz,
+        // LOCAL_POSITION_NED carries no heading: unknown (PX4's NaN), not north, or a reader that
+        // takes the heading when it is finite would turn every drone to yaw 0.
+        heading: f32::NAN,
         ..VehicleLocalPosition::default()
     }
 }
@@ -203,6 +206,7 @@ mod tests {
         let back = local_position_from_mavlink(&message);
         assert_eq!((back.x, back.y, back.z, back.vz), (1.5, -0.5, -2.0, -0.3));
         assert!(back.xy_valid && back.z_valid && back.v_xy_valid && back.v_z_valid);
+        assert!(back.heading.is_nan(), "the message has no heading, so it is unknown");
     }
 
     #[test]
