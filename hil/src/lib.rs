@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod diagnose;
+pub mod fly;
 pub mod plot;
 /// The field-log readers (their own crate, for the fuzz targets).
 pub use slung_logs as logs;

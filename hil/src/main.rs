@@ -51,8 +51,10 @@ enum Command {
         scenario: PathBuf,
         #[arg(long, value_name = "LOG.ulg")]
         out: PathBuf,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        /// Replaces the scenario's [sim] seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Also log the world's exact states and the scenario (its effects).
         #[arg(long)]
         with_truth: bool,
     },
@@ -249,7 +251,36 @@ fn main() -> ExitCode {
             }
             return ExitCode::SUCCESS;
         }
-        Command::Fly { .. } => ("fly", 9),
+        Command::Fly {
+            scenario,
+            out,
+            seed,
+            with_truth,
+        } => {
+            let opts = slung_hil::fly::FlyOptions {
+                scenario,
+                out,
+                seed,
+                with_truth,
+            };
+            return match slung_hil::fly::fly(&opts) {
+                Ok(summary) => {
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&summary).expect("a summary serializes")
+                    );
+                    if summary.completed {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::FAILURE
+                    }
+                }
+                Err(e) => {
+                    eprintln!("slung-hil fly: {e:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
         Command::Bridge { .. } => ("bridge", 7),
         Command::Diagnose {
             train,

@@ -10,19 +10,25 @@ use std::path::Path;
 use anyhow::Context;
 use slung_firmware::daemon::BusConfig;
 use slung_firmware::daemon::config::BusMode;
+use slung_host_sim::world::config::Trajectory;
 use slung_host_sim::world::{Scenario, World, WorldConfig};
 
 /// What the demo flies.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
     pub drones: u8,
+    /// What the Mission phase flies (the demo: the circle).
+    pub trajectory: Trajectory,
     /// Load lift above its resting height by Tensioning.
     pub takeoff_height_m: f64,
     /// Tensioning and Lowering rate.
     pub tension_rate_m_s: f64,
+    /// The trajectory's radius (circle, figure-eight; line amplitude, steps side).
     pub circle_radius_m: f64,
+    /// The trajectory's speed (circle; peak or cruise speed of the others).
     pub circle_speed_m_s: f64,
-    /// Laps of the circle.
+    /// How long the Mission trajectory flies, in laps of that circle (a scenario's other
+    /// trajectories fly for the same time: [`Plan::mission_duration_s`]).
     pub laps: f64,
     /// What SIGTERM makes a daemon do while airborne, and the peer-loss wait before landing.
     pub peer_lost_land_after_s: f64,
@@ -33,6 +39,7 @@ impl Plan {
     pub fn thesis(drones: u8) -> Self {
         Self {
             drones,
+            trajectory: Trajectory::Circle,
             takeoff_height_m: 1.2,
             tension_rate_m_s: 0.05,
             circle_radius_m: 2.0,
@@ -42,9 +49,47 @@ impl Plan {
         }
     }
 
-    /// Seconds of circle for the configured laps.
-    pub fn circle_duration_s(&self) -> f64 {
+    /// A scenario's mission (`[mission]`) with the thesis's take-off and tensioning.
+    pub fn from_scenario(scenario: &Scenario) -> Self {
+        let m = &scenario.mission;
+        Self {
+            trajectory: m.trajectory,
+            circle_radius_m: m.radius_m,
+            circle_speed_m_s: m.speed_m_s,
+            laps: m.duration_s * m.speed_m_s / (std::f64::consts::TAU * m.radius_m),
+            ..Self::thesis(m.drones)
+        }
+    }
+
+    /// Seconds of Mission trajectory for the configured laps.
+    pub fn mission_duration_s(&self) -> f64 {
         self.laps * std::f64::consts::TAU * self.circle_radius_m / self.circle_speed_m_s
+    }
+
+    /// The daemons' `[core.trajectory]` table.
+    fn trajectory_toml(&self) -> String {
+        let (r, v, d) = (
+            self.circle_radius_m as f32,
+            self.circle_speed_m_s as f32,
+            self.mission_duration_s() as f32,
+        );
+        let kind = match self.trajectory {
+            Trajectory::Hover => "hover",
+            Trajectory::Circle => "circle",
+            Trajectory::Figure8 => "figure8",
+            Trajectory::Line => "line",
+            Trajectory::Steps => "waypoints",
+        };
+        let mut s =
+            format!("[core.trajectory]\nkind = \"{kind}\"\nradius_m = {r:?}\nspeed_m_s = {v:?}\nduration_s = {d:?}\n");
+        if self.trajectory == Trajectory::Steps {
+            // Steps round a square of side `radius_m` and back, one leg per waypoint.
+            let _ = writeln!(
+                s,
+                "waypoints_ned_m = [[{r:?}, 0.0, 0.0], [{r:?}, {r:?}, 0.0], [0.0, {r:?}, 0.0], [0.0, 0.0, 0.0]]"
+            );
+        }
+        s
     }
 
     /// The world: the thesis simulation set-up (2.19 m taut cables, 1.0 m formation radius, the
@@ -57,7 +102,7 @@ impl Plan {
             self.drones,
             self.circle_radius_m,
             self.circle_speed_m_s,
-            self.circle_duration_s()
+            self.mission_duration_s()
         );
         let scenario = Scenario::from_toml_str(&text, "<demo scenario>").context("the demo scenario")?;
         Ok(WorldConfig::from_scenario(&scenario))
@@ -192,7 +237,7 @@ pub fn daemon_toml(
          drone_attach_z_m = {dz:?}\nload_mass_kg = {mass:?}\ndrone_mass_kg = {drone_mass:?}\n\n\
          [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [{x0:?}, {y0:?}]\n\
          load_start_yaw_rad = {yaw0:?}\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
-         [core.trajectory]\nkind = \"circle\"\nradius_m = {cr:?}\nspeed_m_s = {cv:?}\nduration_s = {cd:?}\n\n\
+         {trajectory}\n\
          [core.safety]\npeer_lost_land_after_s = {pl:?}\n\n\
          [autopilot]\nconnection = \"serial:{pty}:921600\"\n\n\
          {bus}\n\
@@ -214,9 +259,7 @@ pub fn daemon_toml(
         yaw0 = start_yaw as f32,
         th = plan.takeoff_height_m as f32,
         rate = plan.tension_rate_m_s as f32,
-        cr = plan.circle_radius_m as f32,
-        cv = plan.circle_speed_m_s as f32,
-        cd = plan.circle_duration_s() as f32,
+        trajectory = plan.trajectory_toml(),
         pl = plan.peer_lost_land_after_s as f32,
         pty = pty_path.display(),
         bus = bus_toml(&endpoints.daemon_bus(drone)),

@@ -1,9 +1,112 @@
 //! A flight prepared for the gap diagnosis: the drones' measured motion (the model's input) and the
 //! load's measured pose (what the model must predict), on one time base, in NED.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use anyhow::Context;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use slung_firmware::Phase;
+use slung_firmware::daemon::DaemonConfig;
+use slung_proto::ulog::file::{Dataset, UlogFile, Value};
+
+use super::model::Params;
+use crate::fly::DRONE_CONFIG_INFO_KEY;
 
 use crate::logs::musls::{MuslsLog, StageName};
+
+/// The time base of a flight read from a ULog: 10 Hz, as the musls logs.
+const ULOG_SAMPLE_US: u64 = 100_000;
+/// The load's motion capture, as slungd and `fly` log it.
+const MOCAP_TOPIC: &str = slung_firmware::daemon::run::MOCAP_TOPIC;
+
+/// The drones' configuration a `fly` log holds, as the nominal model.
+fn nominal_rig(log: &UlogFile) -> anyhow::Result<Option<Params>> {
+    let Some(value) = log.info.get(DRONE_CONFIG_INFO_KEY) else {
+        return Ok(None);
+    };
+    let Value::Str(text) = value else {
+        anyhow::bail!("is not text");
+    };
+    let config = DaemonConfig::from_toml(text).map_err(|(key, problem)| anyhow::anyhow!("{key}: {problem}"))?;
+    Ok(Some(Params::from_config(&config.core, &config.estimator)))
+}
+
+/// One logged series of positions or attitudes, interpolated between its samples.
+struct Series<T> {
+    t_us: Vec<u64>,
+    values: Vec<T>,
+}
+
+impl<T: Copy> Series<T> {
+    /// `fields` of `d` made into values by `make` (None: a sample to skip); strictly increasing time.
+    fn of<const N: usize>(
+        d: &Dataset,
+        fields: [&str; N],
+        make: impl Fn([f64; N]) -> Option<T>,
+    ) -> anyhow::Result<Self> {
+        let t_us = d.timestamps_us().context("no timestamp")?;
+        let mut columns = Vec::with_capacity(N);
+        for name in fields {
+            columns.push(
+                d.column(name)
+                    .map(|c| c.to_f64_vec())
+                    .with_context(|| format!("no field {name}"))?,
+            );
+        }
+        let mut series = Series {
+            t_us: Vec::with_capacity(t_us.len()),
+            values: Vec::with_capacity(t_us.len()),
+        };
+        for (k, &t) in t_us.iter().enumerate() {
+            let raw: [f64; N] = core::array::from_fn(|j| columns[j][k]);
+            if series.t_us.last().is_some_and(|&last| t <= last) || !raw.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            if let Some(v) = make(raw) {
+                series.t_us.push(t);
+                series.values.push(v);
+            }
+        }
+        if series.t_us.len() < 2 {
+            anyhow::bail!("fewer than two valid samples");
+        }
+        Ok(series)
+    }
+
+    /// `blend(a, b, s)` between the samples around `t_us`; held at the ends.
+    fn at(&self, t_us: u64, blend: impl Fn(&T, &T, f64) -> T) -> T {
+        let k = self.t_us.partition_point(|&t| t <= t_us);
+        if k == 0 {
+            return self.values[0];
+        }
+        if k == self.t_us.len() {
+            return self.values[k - 1];
+        }
+        let (t0, t1) = (self.t_us[k - 1], self.t_us[k]);
+        blend(
+            &self.values[k - 1],
+            &self.values[k],
+            (t_us - t0) as f64 / (t1 - t0) as f64,
+        )
+    }
+}
+
+fn positions(d: &Dataset, fields: [&str; 3]) -> anyhow::Result<Series<Vector3<f64>>> {
+    Series::of(d, fields, |[x, y, z]| Some(Vector3::new(x, y, z)))
+}
+
+fn attitudes(d: &Dataset) -> anyhow::Result<Series<UnitQuaternion<f64>>> {
+    Series::of(d, ["q[0]", "q[1]", "q[2]", "q[3]"], |[w, x, y, z]| {
+        let q = Quaternion::new(w, x, y, z);
+        (q.norm() > 1e-6).then(|| UnitQuaternion::from_quaternion(q))
+    })
+}
+
+fn lerp(a: &Vector3<f64>, b: &Vector3<f64>, s: f64) -> Vector3<f64> {
+    a.lerp(b, s)
+}
+
+fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, s: f64) -> UnitQuaternion<f64> {
+    a.slerp(b, s)
+}
 
 /// One flight's measured motion.
 #[derive(Debug, Clone)]
@@ -21,6 +124,8 @@ pub struct Flight {
     pub drone_att: Vec<Vec<UnitQuaternion<f64>>>,
     /// Down coordinate of the load's centre when it rests on the ground.
     pub ground_z_m: f64,
+    /// The rig the log says the drones were configured with (a `fly` log's), if it says.
+    pub nominal: Option<Params>,
 }
 
 /// Position, velocity and attitude of one drone at a time between samples.
@@ -61,6 +166,7 @@ impl Flight {
             drone_att: vec![Vec::with_capacity(log.samples.len()); n],
             // The musls mocap frame has its origin on the floor: the resting load reads z = 0.
             ground_z_m: 0.0,
+            nominal: None,
         };
         for s in &log.samples {
             // The simulation logs several lines per 10 ms before its mission: keep strictly increasing time.
@@ -78,6 +184,85 @@ impl Flight {
             }
         }
         flight
+    }
+
+    /// A flight log in ULog (what `slung-hil fly` writes): the load from `vehicle_mocap_odometry`,
+    /// each drone from its `vehicle_local_position` and `vehicle_attitude` instance (the drones
+    /// share one local origin, as fly's do), phases from drone 1's `flight_phase`, on a 10 Hz time
+    /// base like the musls logs. Nothing else is read: a log written `--with-truth` also holds the
+    /// world's states, which the diagnosis must not see.
+    pub fn from_ulog(log: &UlogFile, name: String) -> anyhow::Result<Self> {
+        let mocap = log
+            .dataset(MOCAP_TOPIC, 0)
+            .filter(|d| !d.is_empty())
+            .with_context(|| format!("{name}: no {MOCAP_TOPIC} (the load's motion capture)"))?;
+        let load_pos = positions(mocap, ["position[0]", "position[1]", "position[2]"])
+            .with_context(|| format!("{name}: {MOCAP_TOPIC}"))?;
+        let load_att = attitudes(mocap).with_context(|| format!("{name}: {MOCAP_TOPIC}"))?;
+        let mut drones = Vec::new();
+        for i in 0u8.. {
+            let (Some(p), Some(a)) = (
+                log.dataset("vehicle_local_position", i),
+                log.dataset("vehicle_attitude", i),
+            ) else {
+                break;
+            };
+            let context = || format!("{name}: drone {}", i + 1);
+            drones.push((
+                positions(p, ["x", "y", "z"]).with_context(context)?,
+                attitudes(a).with_context(context)?,
+            ));
+        }
+        if drones.is_empty() {
+            anyhow::bail!("{name}: no vehicle_local_position and vehicle_attitude (the drones' motion)");
+        }
+        let phases: Vec<(u64, &'static str)> = match log.dataset("flight_phase", 0) {
+            Some(d) => {
+                let codes = d.column("phase").map(|c| c.to_f64_vec()).unwrap_or_default();
+                let times = d.timestamps_us().unwrap_or(&[]);
+                times
+                    .iter()
+                    .zip(codes)
+                    .map(|(&t, c)| (t, Phase::from_code(c as u8).map_or("NONE", Phase::name)))
+                    .collect()
+            }
+            None => Vec::new(),
+        };
+        let firsts = drones.iter().flat_map(|(p, a)| [p.t_us[0], a.t_us[0]]);
+        let lasts = drones
+            .iter()
+            .flat_map(|(p, a)| [p.t_us[p.t_us.len() - 1], a.t_us[a.t_us.len() - 1]]);
+        let start_us = firsts.chain([load_pos.t_us[0]]).max().unwrap_or(0);
+        let end_us = lasts.chain([load_pos.t_us[load_pos.t_us.len() - 1]]).min().unwrap_or(0);
+        let nominal = nominal_rig(log).with_context(|| format!("{name}: info {DRONE_CONFIG_INFO_KEY}"))?;
+        let mut flight = Flight {
+            name,
+            t_s: Vec::new(),
+            phase: Vec::new(),
+            load_pos: Vec::new(),
+            load_att: Vec::new(),
+            load_valid: Vec::new(),
+            drone_pos: vec![Vec::new(); drones.len()],
+            drone_att: vec![Vec::new(); drones.len()],
+            // The load rests on the ground when the log starts.
+            ground_z_m: load_pos.values[0].z,
+            nominal,
+        };
+        let mut t_us = start_us;
+        while t_us <= end_us {
+            flight.t_s.push(t_us as f64 * 1e-6);
+            let k = phases.partition_point(|(t, _)| *t <= t_us);
+            flight.phase.push(if k == 0 { "NONE" } else { phases[k - 1].1 });
+            flight.load_pos.push(load_pos.at(t_us, lerp));
+            flight.load_att.push(load_att.at(t_us, slerp));
+            flight.load_valid.push(true);
+            for (i, (p, a)) in drones.iter().enumerate() {
+                flight.drone_pos[i].push(p.at(t_us, lerp));
+                flight.drone_att[i].push(a.at(t_us, slerp));
+            }
+            t_us += ULOG_SAMPLE_US;
+        }
+        Ok(flight)
     }
 
     pub fn drones(&self) -> usize {

@@ -110,14 +110,47 @@ fn load(paths: &[PathBuf], what: &str) -> anyhow::Result<Vec<Flight>> {
     paths
         .iter()
         .map(|path| {
-            let log = crate::logs::musls::read(path).with_context(|| format!("{what} log"))?;
-            let flight = Flight::from_musls(&log);
+            let flight = if path.extension().is_some_and(|e| e == "ulg") {
+                let log = slung_proto::ulog::file::UlogFile::open(path)
+                    .with_context(|| format!("{what} log {}", path.display()))?;
+                Flight::from_ulog(&log, path.display().to_string())?
+            } else {
+                let log = crate::logs::musls::read(path).with_context(|| format!("{what} log"))?;
+                Flight::from_musls(&log)
+            };
             if flight.len() < 10 {
                 anyhow::bail!("{what} log {}: only {} samples", path.display(), flight.len());
             }
             Ok(flight)
         })
         .collect()
+}
+
+/// The nominal model: the rig the logs say their drones were configured with (all the same), or
+/// the musls rig for logs that do not say.
+fn nominal_rig<'a>(flights: impl Iterator<Item = &'a Flight>) -> anyhow::Result<Params> {
+    let mut rig: Option<(&str, Params)> = None;
+    let mut unsaid: Option<&str> = None;
+    for f in flights {
+        match (&f.nominal, &rig) {
+            (None, _) => unsaid = unsaid.or(Some(&f.name)),
+            (Some(p), None) => rig = Some((&f.name, p.clone())),
+            (Some(p), Some((first, q))) if p != q => {
+                anyhow::bail!(
+                    "{} and {first} were flown with different rigs: diagnose them apart",
+                    f.name
+                )
+            }
+            _ => {}
+        }
+    }
+    match (rig, unsaid) {
+        (Some((said, _)), Some(other)) => {
+            anyhow::bail!("{said} says its rig and {other} does not: diagnose them apart")
+        }
+        (Some((_, p)), None) => Ok(p),
+        (None, _) => Ok(Params::musls_rig()),
+    }
 }
 
 fn shrink(before: f64, after: f64) -> f64 {
@@ -197,7 +230,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
     let train = load(&inputs.train, "--train")?;
     let holdout = load(&inputs.holdout, "--holdout")?;
     let replay = Replay::default();
-    let nominal = Params::musls_rig();
+    let nominal = nominal_rig(train.iter().chain(&holdout))?;
 
     progress("nominal replay");
     let nominal_train = residuals(&train, &nominal, &replay);

@@ -73,6 +73,26 @@ impl Params {
         }
     }
 
+    /// The rig the drones were configured with (a daemon configuration's formation and load), the
+    /// effects off: the nominal model of a flight `slung-hil fly` logged.
+    pub fn from_config(core: &slung_firmware::CoreConfig, tuning: &slung_firmware::config::EstimatorTuning) -> Self {
+        let f = &core.formation;
+        let m = f64::from(f.load_mass_kg);
+        // A box's sides from its principal moments: I_x = m (b^2 + c^2) / 12, and so on.
+        let [ix, iy, iz] = tuning.load_inertia_kg_m2;
+        let side = |a: f64, b: f64, c: f64| (6.0 * (b + c - a) / m).max(0.0).sqrt();
+        Self {
+            cable_length_m: f64::from(f.cable_length_m),
+            load_mass_kg: m,
+            load_size_m: [side(ix, iy, iz), side(iy, iz, ix), side(iz, ix, iy)],
+            load_attach_radius_m: f64::from(f.attach_radius_m),
+            // FRD: the attachments sit above the centre at negative z.
+            load_attach_height_m: -f64::from(f.load_attach_z_m),
+            attachment_offset_m: f64::from(f.drone_attach_z_m),
+            ..Self::musls_rig()
+        }
+    }
+
     fn mass_kg(&self) -> f64 {
         (self.load_mass_kg + self.load_mass_error_kg).max(0.05)
     }
@@ -280,6 +300,7 @@ mod tests {
             drone_pos,
             drone_att: vec![vec![UnitQuaternion::identity(); n]; drones],
             ground_z_m: 0.0,
+            nominal: None,
         }
     }
 

@@ -1,0 +1,239 @@
+//! One drone's companion computer in a lockstep flight: the portable core and estimation, fed as
+//! slungd feeds them (the same `Inputs::accept`, `Estimation::take` at step time, the same
+//! MAVLink mapping and framing), with the simulated time for a clock and memory for links.
+//!
+//! What slungd does with sockets and timers, a node does when the flight loop calls it: bytes
+//! from the autopilot in, frames to it out, messages to and from the peers and the ground station.
+//! Everything it receives or emits goes into the flight's log on instance `drone_id - 1`.
+
+use mavlink::MavlinkReader;
+use mavlink::dialects::common::MavMessage;
+use slung_firmware::Phase;
+use slung_firmware::core::{Accepted, Core, Inputs};
+use slung_firmware::daemon::DaemonConfig;
+use slung_firmware::daemon::autopilot::{AutopilotClock, Framer, Ids, Mapper};
+use slung_firmware::estimation::Estimation;
+use slung_proto::AnyMessage;
+use slung_proto::flight_log::FlightLog;
+use slung_proto::msg::{CoreStep, LoadPoseEstimate, MarkerObservation, OffboardControlMode};
+
+/// What one core step sends.
+#[derive(Debug, Default)]
+pub struct Sent {
+    /// MAVLink frames for the autopilot link.
+    pub to_autopilot: Vec<u8>,
+    /// The step's outputs, as logged (PeerStatus and FlightPhase go to the other drones).
+    pub messages: Vec<AnyMessage>,
+}
+
+pub struct Node {
+    drone_id: u8,
+    core: Core,
+    estimation: Estimation,
+    inputs: Inputs,
+    /// What arrived for the estimation since the last step (see `Estimation::take`).
+    estimation_inputs: Vec<AnyMessage>,
+    mapper: Mapper,
+    framer: Framer,
+    ap_clock: AutopilotClock,
+    last_mode: Option<OffboardControlMode>,
+    wake_us: u64,
+    /// Something arrived since the last step.
+    pending: bool,
+    estimate_period_us: u64,
+    next_estimate_us: u64,
+    steps: u64,
+}
+
+impl Node {
+    pub fn new(config: &DaemonConfig) -> anyhow::Result<Self> {
+        let core =
+            Core::new(config.core.clone()).map_err(|e| anyhow::anyhow!("drone {}: {e}", config.core.drone_id))?;
+        let ids = Ids {
+            drone_id: config.core.drone_id,
+            // CoreConfig::validate keeps it within 0..=255.
+            our_component: config.core.offboard.source_component as u8,
+            autopilot_component: config.core.offboard.target_component,
+        };
+        let marker_camera = config.camera.as_ref().map(|c| c.marker_camera());
+        Ok(Self {
+            drone_id: config.core.drone_id,
+            core,
+            estimation: Estimation::new(&config.core, marker_camera.as_ref(), &config.estimator),
+            inputs: Inputs::default(),
+            estimation_inputs: Vec::new(),
+            mapper: Mapper::new(ids),
+            framer: Framer::new(ids),
+            ap_clock: AutopilotClock::default(),
+            last_mode: None,
+            wake_us: 0,
+            pending: false,
+            estimate_period_us: (1e6 / config.estimator.publish_rate_hz) as u64,
+            next_estimate_us: 0,
+            steps: 0,
+        })
+    }
+
+    pub fn drone_id(&self) -> u8 {
+        self.drone_id
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.core.phase()
+    }
+
+    pub fn airborne(&self) -> bool {
+        self.core.airborne()
+    }
+
+    pub fn core_steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn instance(&self) -> u8 {
+        self.drone_id - 1
+    }
+
+    fn log(&self, log: &mut FlightLog<Vec<u8>>, message: &AnyMessage) -> anyhow::Result<()> {
+        log.log_any(message, self.instance())
+            .map_err(|e| anyhow::anyhow!("logging {}: {e}", message.topic()))
+    }
+
+    /// Files a message for the core's next step, logged as slungd logs it.
+    fn accept(&mut self, message: AnyMessage, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<()> {
+        self.log(log, &message)?;
+        let _: Accepted = self.inputs.accept(&message, self.drone_id);
+        self.pending = true;
+        Ok(())
+    }
+
+    /// The bytes the autopilot link delivered by `now_us`: its telemetry, mapped as slungd maps it.
+    pub fn autopilot_bytes(&mut self, now_us: u64, bytes: &[u8], log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<()> {
+        let mut reader = MavlinkReader::new(bytes);
+        // The link carries whole frames; a read error is the end of what arrived.
+        while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
+            if !self.mapper.accepts(raw.system_id(), raw.component_id()) {
+                continue;
+            }
+            let Ok(message) = <MavMessage as mavlink::Message>::parse(raw.version(), raw.message_id(), raw.payload())
+            else {
+                continue;
+            };
+            let Some(t) = self.mapper.map(&message, self.drone_id, raw.component_id(), now_us) else {
+                continue;
+            };
+            let message = AnyMessage::from(t);
+            match &message {
+                AnyMessage::VehicleLocalPosition(p) => self.ap_clock.saw(p.timestamp, now_us),
+                AnyMessage::VehicleAttitude(a) => self.ap_clock.saw(a.timestamp, now_us),
+                AnyMessage::VehicleOdometry(o) => self.ap_clock.saw(o.timestamp, now_us),
+                _ => {}
+            }
+            self.estimation_inputs.push(message);
+            self.accept(message, log)?;
+        }
+        Ok(())
+    }
+
+    /// A peer's PeerStatus or MarkerObservation, as the bus delivers it (the sender logged it).
+    pub fn from_peer(&mut self, message: &AnyMessage) {
+        match message {
+            AnyMessage::PeerStatus(s) if s.drone_id != self.drone_id => {
+                self.estimation_inputs.push(*message);
+                let _ = self.inputs.accept(message, self.drone_id);
+            }
+            AnyMessage::MarkerObservation(o) if o.drone_id != self.drone_id => self.estimation_inputs.push(*message),
+            _ => return,
+        }
+        self.pending = true;
+    }
+
+    /// A ground-station command.
+    pub fn ground(&mut self, message: AnyMessage, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<()> {
+        self.accept(message, log)
+    }
+
+    /// This drone's camera saw the marker: stamped with the autopilot time of publication (its age
+    /// is `timestamp - timestamp_sample`, as slungd stamps it), logged, and returned for the peers.
+    pub fn own_marker(
+        &mut self,
+        now_us: u64,
+        mut observation: MarkerObservation,
+        log: &mut FlightLog<Vec<u8>>,
+    ) -> anyhow::Result<AnyMessage> {
+        let autopilot_now = self.ap_clock.now_us(now_us).unwrap_or(observation.timestamp_sample);
+        observation.timestamp = autopilot_now.max(observation.timestamp_sample);
+        let message = AnyMessage::MarkerObservation(observation);
+        self.log(log, &message)?;
+        self.estimation_inputs.push(message);
+        self.pending = true;
+        Ok(message)
+    }
+
+    /// The load estimate, at the configured rate: into the core's next step and the log.
+    pub fn estimate(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<LoadPoseEstimate>> {
+        if now_us < self.next_estimate_us {
+            return Ok(None);
+        }
+        self.next_estimate_us = now_us + self.estimate_period_us;
+        let Some(e) = self.estimation.estimate(now_us) else {
+            return Ok(None);
+        };
+        self.accept(AnyMessage::LoadPoseEstimate(e), log)?;
+        Ok(Some(e))
+    }
+
+    /// Steps the core when something arrived or it asked to be woken by `now_us`: slungd's loop
+    /// (which steps after every wake-up of its `select!`), on simulated time.
+    pub fn step_if_due(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<Sent>> {
+        if now_us < self.wake_us && !self.pending {
+            return Ok(None);
+        }
+        self.pending = false;
+        for m in self.estimation_inputs.drain(..) {
+            // A refused observation changes nothing; slungd only traces it.
+            let _ = self.estimation.take(now_us, &m);
+        }
+        log.log_any(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), self.instance())
+            .map_err(|e| anyhow::anyhow!("logging core_step: {e}"))?;
+        let inputs = std::mem::take(&mut self.inputs);
+        let out = self.core.step(now_us, &inputs);
+        self.steps += 1;
+        // The daemon's bounds: no busy loop, and never more than 100 ms asleep.
+        self.wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
+        let mut sent = Sent::default();
+        let messages: Vec<AnyMessage> = out.messages().collect();
+        let heartbeat = out.heartbeat;
+        for message in messages {
+            self.log(log, &message)?;
+            match message {
+                AnyMessage::VehicleCommand(c) => match self.framer.command(&c) {
+                    Ok(frame) => sent.to_autopilot.extend_from_slice(&frame),
+                    // slungd can only warn; here it is a core bug worth stopping for.
+                    Err(e) => anyhow::bail!(
+                        "drone {}: vehicle command {} has no MAVLink form: {e}",
+                        self.drone_id,
+                        c.command
+                    ),
+                },
+                AnyMessage::OffboardControlMode(mode) => self.last_mode = Some(mode),
+                AnyMessage::TrajectorySetpoint(sp) => {
+                    if let Some(mode) = &self.last_mode {
+                        sent.to_autopilot.extend_from_slice(&self.framer.setpoint(&sp, mode));
+                    }
+                }
+                _ => {}
+            }
+            sent.messages.push(message);
+        }
+        if heartbeat {
+            sent.to_autopilot.extend_from_slice(&self.framer.heartbeat());
+        }
+        Ok(Some(sent))
+    }
+}
+
+/// A daemon config from its TOML text (the demo's generator), its errors naming the drone.
+pub fn config_from_toml(text: &str, drone_id: u8) -> anyhow::Result<DaemonConfig> {
+    DaemonConfig::from_toml(text).map_err(|(key, e)| anyhow::anyhow!("drone {drone_id}'s generated config: {key}: {e}"))
+}
