@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::flight::Flight;
-use super::model::{Params, attachment_points, predict, restart_state};
+use super::model::{LoadState, Params, attachment_points, predict, restart_state};
 
 /// How the replay restarts: every `window_s` from the logged state, scoring the samples inside.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,42 +119,143 @@ pub fn window_starts(flight: &Flight, replay: &Replay) -> Vec<usize> {
     starts
 }
 
-/// The residuals of `params` on `flights`.
+/// The residuals of `params` on `flights`. The restart windows are independent, so they are
+/// replayed on every core, in contiguous runs joined in order: the result does not depend on
+/// how many threads there were.
 pub fn residuals(flights: &[Flight], params: &Params, replay: &Replay) -> Residuals {
-    let mut result = Residuals::default();
-    let mut times = Vec::new();
-    let mut indices = Vec::new();
-    let mut out = Vec::new();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    residuals_on(flights, params, replay, threads)
+}
+
+fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: usize) -> Residuals {
+    let attachments: Vec<Vec<Vector3<f64>>> = flights.iter().map(|f| attachment_points(f, params)).collect();
+    let mut windows = Vec::with_capacity(flights.len());
+    let mut tasks = Vec::new();
     for (f, flight) in flights.iter().enumerate() {
-        let attachments = attachment_points(flight, params);
         let starts = window_starts(flight, replay);
-        for (w, &k0) in starts.iter().enumerate() {
-            let t0 = flight.t_s[k0];
-            times.clear();
-            indices.clear();
-            for k in k0 + 1..flight.len() {
-                if flight.t_s[k] > t0 + replay.window_s + 1e-9 {
-                    break;
-                }
-                if flight.load_valid[k] {
-                    times.push(flight.t_s[k]);
-                    indices.push(k);
-                }
-            }
-            let start = restart_state(flight, params, &attachments, k0);
-            predict(flight, params, &attachments, start, t0, &times, &mut out);
-            for (state, &k) in out.iter().zip(&indices) {
-                let err = flight.load_att[k].inverse() * state.att;
-                result.samples.push(Residual {
-                    flight: f,
-                    sample: k,
-                    window: w,
-                    pos_m: state.pos - flight.load_pos[k],
-                    att_rad: err.scaled_axis(),
-                });
-            }
-        }
-        result.windows.push(starts.len());
+        windows.push(starts.len());
+        tasks.extend(starts.into_iter().enumerate().map(|(index, start)| Window {
+            flight: f,
+            index,
+            start,
+        }));
     }
-    result
+    let threads = threads.clamp(1, tasks.len().max(1));
+    let run = |chunk: &[Window]| {
+        let mut samples = Vec::new();
+        let mut scratch = Scratch::default();
+        for window in chunk {
+            let f = window.flight;
+            window_residuals(
+                &flights[f],
+                params,
+                &attachments[f],
+                replay,
+                window,
+                &mut scratch,
+                &mut samples,
+            );
+        }
+        samples
+    };
+    let chunk_len = tasks.len().div_ceil(threads).max(1);
+    let samples = if threads <= 1 {
+        run(&tasks)
+    } else {
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = tasks
+                .chunks(chunk_len)
+                .map(|chunk| scope.spawn(move || run(chunk)))
+                .collect();
+            let mut all = Vec::new();
+            for h in handles {
+                // A panic in a replay thread is a bug: pass it on.
+                all.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+            }
+            all
+        })
+    };
+    Residuals { samples, windows }
+}
+
+/// One restart window: which flight, its number there, its first sample.
+struct Window {
+    flight: usize,
+    index: usize,
+    start: usize,
+}
+
+/// Buffers one thread reuses from window to window.
+#[derive(Default)]
+struct Scratch {
+    times: Vec<f64>,
+    indices: Vec<usize>,
+    out: Vec<LoadState>,
+}
+
+/// One restart window: the model from the logged state at its first sample for
+/// `replay.window_s`, against the logged load.
+fn window_residuals(
+    flight: &Flight,
+    params: &Params,
+    attachments: &[Vector3<f64>],
+    replay: &Replay,
+    window: &Window,
+    scratch: &mut Scratch,
+    samples: &mut Vec<Residual>,
+) {
+    let Scratch { times, indices, out } = scratch;
+    let k0 = window.start;
+    let t0 = flight.t_s[k0];
+    times.clear();
+    indices.clear();
+    for k in k0 + 1..flight.len() {
+        if flight.t_s[k] > t0 + replay.window_s + 1e-9 {
+            break;
+        }
+        if flight.load_valid[k] {
+            times.push(flight.t_s[k]);
+            indices.push(k);
+        }
+    }
+    let start = restart_state(flight, params, attachments, k0);
+    predict(flight, params, attachments, start, t0, times, out);
+    for (state, &k) in out.iter().zip(indices.iter()) {
+        let err = flight.load_att[k].inverse() * state.att;
+        samples.push(Residual {
+            flight: window.flight,
+            sample: k,
+            window: window.index,
+            pos_m: state.pos - flight.load_pos[k],
+            att_rad: err.scaled_axis(),
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnose::model::tests::hovering_flight;
+
+    #[test]
+    fn residuals_do_not_depend_on_the_thread_count() {
+        let p = Params::musls_rig();
+        let mut flights = vec![hovering_flight(3, 1.0, 12.0, &p), hovering_flight(3, 1.2, 9.0, &p)];
+        // Off its equilibrium, so the windows differ from one another.
+        for (k, pos) in flights[1].load_pos.iter_mut().enumerate() {
+            pos.x += 0.02 * (k as f64 * 0.3).sin();
+        }
+        let replay = Replay::default();
+        let one = residuals_on(&flights, &p, &replay, 1);
+        assert!(one.windows.iter().all(|&w| w >= 3), "{:?}", one.windows);
+        for threads in [2, 3, 64] {
+            let many = residuals_on(&flights, &p, &replay, threads);
+            assert_eq!(many.windows, one.windows);
+            assert_eq!(many.samples.len(), one.samples.len());
+            let same = many.samples.iter().zip(&one.samples).all(|(a, b)| {
+                (a.flight, a.window, a.sample, a.pos_m, a.att_rad) == (b.flight, b.window, b.sample, b.pos_m, b.att_rad)
+            });
+            assert!(same, "{threads} threads");
+        }
+    }
 }

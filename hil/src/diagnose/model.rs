@@ -277,11 +277,11 @@ pub fn predict(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Drones hovering still on a circle of radius `r` (one drone: straight above), the load below.
-    fn hovering_flight(drones: usize, r: f64, seconds: f64, p: &Params) -> Flight {
+    pub(crate) fn hovering_flight(drones: usize, r: f64, seconds: f64, p: &Params) -> Flight {
         let h = ((p.cable_length_m).powi(2) - (r - p.load_attach_radius_m).powi(2)).sqrt() + p.load_attach_height_m;
         let n = (seconds * 10.0) as usize + 1;
         let drone_pos = (0..drones)
