@@ -202,6 +202,8 @@ fn bad_scenarios_are_refused_naming_the_key() {
     assert!(stderr.contains("bad.toml") && stderr.contains("cable"), "{stderr}");
     let stderr = refused("[world]\nstart = \"hover\"\n");
     assert!(stderr.contains("world.start"), "{stderr}");
+    let stderr = refused("[mission]\ntrajectory = \"hover\"\nradius_m = 0.0\n");
+    assert!(stderr.contains("mission.radius_m"), "{stderr}");
     assert!(!out.exists(), "nothing written for a refused scenario");
 }
 

@@ -128,6 +128,16 @@ impl Flight {
         if scenario.world.start != Start::Ground {
             anyhow::bail!("world.start: fly flies the whole mission from the ground, so it must be \"ground\"");
         }
+        let m = &scenario.mission;
+        for (key, value) in [
+            ("mission.radius_m", m.radius_m),
+            ("mission.speed_m_s", m.speed_m_s),
+            ("mission.duration_s", m.duration_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                anyhow::bail!("{key}: must be positive (a hover uses them too: it lasts duration_s)");
+            }
+        }
         let plan = Plan::from_scenario(scenario);
         let world = World::new(WorldConfig::from_scenario(scenario)).context("building the world")?;
         // The daemons are configured with the nominal rig, as a lab configures its drones: what
