@@ -262,6 +262,17 @@ impl Estimation {
     }
 }
 
+/// Drone `slot`'s place in the load frame (T_L^di, R_L^di), in the estimator's f64.
+fn slot_in_load(formation: &Formation, slot: u8) -> (Vector3<f64>, UnitQuaternion<f64>) {
+    let pose = formation.drone_in_load(slot);
+    let q = pose.rotation.into_inner();
+    let q = Quaternion::new(f64::from(q.w), f64::from(q.i), f64::from(q.j), f64::from(q.k));
+    (
+        pose.translation.vector.map(f64::from),
+        UnitQuaternion::from_quaternion(q),
+    )
+}
+
 fn estimator_config(
     core: &CoreConfig,
     camera: Option<&MarkerCamera>,
@@ -285,18 +296,11 @@ fn estimator_config(
     });
     let drones = usize::from(core.drones).min(MAX_DRONES);
     let setup = |slot: usize| {
-        let pose = formation.drone_in_load(slot as u8);
-        let t = pose.translation.vector;
-        let q = pose.rotation.into_inner();
+        let (formation_pos_load_frd_m, formation_load_from_drone) = slot_in_load(formation, slot as u8);
         DroneSetup {
             camera,
-            formation_pos_load_frd_m: Vector3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
-            formation_load_from_drone: UnitQuaternion::from_quaternion(Quaternion::new(
-                f64::from(q.w),
-                f64::from(q.i),
-                f64::from(q.j),
-                f64::from(q.k),
-            )),
+            formation_pos_load_frd_m,
+            formation_load_from_drone,
         }
     };
     let f = &core.formation;
@@ -365,17 +369,10 @@ mod tests {
 
     /// Drone `slot`'s pose in formation about a level load at `load_ned_m` with yaw 0.
     fn drone_pose(core: &CoreConfig, load_ned_m: Vector3<f64>, slot: u8) -> DronePose {
-        let local = Formation::new(&core.formation, core.drones).drone_in_load(slot);
-        let t = local.translation.vector.map(f64::from);
-        let q = local.rotation.into_inner();
+        let (t, q_ned_frd) = slot_in_load(&Formation::new(&core.formation, core.drones), slot);
         DronePose {
             pos_ned_m: load_ned_m + t,
-            q_ned_frd: UnitQuaternion::from_quaternion(Quaternion::new(
-                f64::from(q.w),
-                f64::from(q.i),
-                f64::from(q.j),
-                f64::from(q.k),
-            )),
+            q_ned_frd,
         }
     }
 

@@ -14,8 +14,8 @@ use mavlink::{AsyncMavlinkReader, MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavHea
 use slung_proto::AnyMessage;
 use slung_proto::mavlink_map as map;
 use slung_proto::msg::{
-    BatteryStatus, OffboardControlMode, TrajectorySetpoint, VehicleAttitude, VehicleCommand, VehicleCommandAck,
-    VehicleLandDetected, VehicleLocalPosition, VehicleOdometry, VehicleStatus,
+    BatteryStatus, MarkerObservation, OffboardControlMode, TrajectorySetpoint, VehicleAttitude, VehicleCommand,
+    VehicleCommandAck, VehicleLandDetected, VehicleLocalPosition, VehicleOdometry, VehicleStatus,
 };
 use tokio::sync::mpsc;
 
@@ -99,16 +99,19 @@ impl Autopilot {
         self.write(frame);
     }
 
-    pub fn command(&mut self, command: &VehicleCommand) {
-        match self.framer.command(command) {
-            Ok(frame) => self.write(frame),
-            Err(e) => tracing::warn!(command = command.command, error = %e, "vehicle command not sent"),
+    /// One of the core's outputs to the autopilot (see [`Framer::output`]); true if a frame went.
+    pub fn output(&mut self, message: &AnyMessage) -> bool {
+        match self.framer.output(message) {
+            Some(Ok(frame)) => {
+                self.write(frame);
+                true
+            }
+            Some(Err(e)) => {
+                tracing::warn!(topic = message.topic(), error = %e, "autopilot message not sent");
+                false
+            }
+            None => false,
         }
-    }
-
-    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) {
-        let frame = self.framer.setpoint(setpoint, mode);
-        self.write(frame);
     }
 }
 
@@ -118,6 +121,8 @@ pub struct Framer {
     header: MavHeader,
     target_system: u8,
     target_component: u8,
+    /// The core's last OffboardControlMode: it masks every setpoint after it.
+    mode: Option<OffboardControlMode>,
 }
 
 impl Framer {
@@ -130,6 +135,25 @@ impl Framer {
             },
             target_system: ids.drone_id,
             target_component: ids.autopilot_component,
+            mode: None,
+        }
+    }
+
+    /// The frame one of the core's outputs sends the autopilot, in `Outputs::messages` order: a
+    /// vehicle command, or a setpoint masked by the last control mode (none before one came).
+    /// Other messages are not the autopilot's (None); an OffboardControlMode is kept.
+    pub fn output(&mut self, message: &AnyMessage) -> Option<Result<Vec<u8>, map::MapError>> {
+        match message {
+            AnyMessage::VehicleCommand(c) => Some(self.command(c)),
+            AnyMessage::OffboardControlMode(mode) => {
+                self.mode = Some(*mode);
+                None
+            }
+            AnyMessage::TrajectorySetpoint(sp) => {
+                let mode = self.mode?;
+                Some(Ok(self.setpoint(sp, &mode)))
+            }
+            _ => None,
         }
     }
 
@@ -154,13 +178,13 @@ impl Framer {
     }
 
     /// A vehicle command as COMMAND_LONG (SET_MESSAGE_INTERVAL included).
-    pub fn command(&mut self, command: &VehicleCommand) -> Result<Vec<u8>, map::MapError> {
+    fn command(&mut self, command: &VehicleCommand) -> Result<Vec<u8>, map::MapError> {
         let c = map::command_to_mavlink(command)?;
         Ok(self.frame(&MavMessage::COMMAND_LONG(c)))
     }
 
     /// The setpoint as SET_POSITION_TARGET_LOCAL_NED, masked by the control mode.
-    pub fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) -> Vec<u8> {
+    fn setpoint(&mut self, setpoint: &TrajectorySetpoint, mode: &OffboardControlMode) -> Vec<u8> {
         let data = map::setpoint_to_mavlink(setpoint, mode, self.target_system, self.target_component);
         self.frame(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(data))
     }
@@ -183,6 +207,13 @@ impl AutopilotClock {
     pub fn now_us(&self, local_us: u64) -> Option<u64> {
         self.0.map(|(t, at)| t + local_us.saturating_sub(at))
     }
+
+    /// Stamps a camera observation published at `local_us`: `timestamp` becomes the autopilot's
+    /// time then, so `timestamp - timestamp_sample` is its age for every receiver.
+    pub fn stamp_publication(&self, observation: &mut MarkerObservation, local_us: u64) {
+        let now = self.now_us(local_us).unwrap_or(observation.timestamp_sample);
+        observation.timestamp = now.max(observation.timestamp_sample);
+    }
 }
 
 /// Maps autopilot frames to telemetry, keeping its clock.
@@ -197,6 +228,11 @@ impl Mapper {
             ids,
             clock: AutopilotClock::default(),
         }
+    }
+
+    /// The autopilot's clock as this mapper has seen it, on the `local_us` it was given.
+    pub fn clock(&self) -> &AutopilotClock {
+        &self.clock
     }
 
     /// The autopilot's time at `local_us`, as best known (0 before any timestamped message).
@@ -303,5 +339,44 @@ fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
     match raw {
         MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
         MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn setpoints_go_out_only_after_a_control_mode_and_are_masked_by_it() {
+        let mut framer = Framer::new(Ids {
+            drone_id: 2,
+            our_component: 191,
+            autopilot_component: 1,
+        });
+        let setpoint = AnyMessage::TrajectorySetpoint(TrajectorySetpoint {
+            position: [1.0, 2.0, -3.0],
+            velocity: [f32::NAN; 3],
+            acceleration: [f32::NAN; 3],
+            ..TrajectorySetpoint::default()
+        });
+        assert!(
+            framer.output(&setpoint).is_none(),
+            "no mode yet: nothing to mask it with"
+        );
+        let mode = OffboardControlMode {
+            position: true,
+            ..OffboardControlMode::default()
+        };
+        assert!(framer.output(&AnyMessage::OffboardControlMode(mode)).is_none());
+        let frame = framer.output(&setpoint).expect("a setpoint frame").expect("framed");
+        let mut reader = mavlink::MavlinkReader::new(&frame[..]);
+        let (header, message) = reader.read_any_message::<MavMessage>().expect("one MAVLink frame");
+        assert_eq!((header.system_id, header.component_id), (2, 191));
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = message else {
+            panic!("{message:?}")
+        };
+        assert_eq!((sp.target_system, sp.x, sp.z), (2, 1.0, -3.0));
+        let peer = AnyMessage::PeerStatus(slung_proto::msg::PeerStatus::default());
+        assert!(framer.output(&peer).is_none(), "not the autopilot's");
     }
 }

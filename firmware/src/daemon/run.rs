@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
 use slung_proto::AnyMessage;
-use slung_proto::msg::{CoreStep, MarkerObservation, OffboardControlMode};
+use slung_proto::msg::{CoreStep, MarkerObservation};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc::Receiver;
 
@@ -178,7 +178,6 @@ impl Daemon {
         let mut wake_us = 0u64;
         let mut ap_clock = AutopilotClock::default();
         let mut latency = Latency::default();
-        let mut last_mode: Option<OffboardControlMode> = None;
         let mut stop_deadline: Option<Instant> = None;
 
         loop {
@@ -291,12 +290,10 @@ impl Daemon {
                     _ => 0,
                 };
                 log.log(&message, multi_id);
+                let framed = autopilot.output(&message);
                 match message {
-                    AnyMessage::VehicleCommand(c) => autopilot.command(&c),
-                    AnyMessage::OffboardControlMode(mode) => last_mode = Some(mode),
                     AnyMessage::TrajectorySetpoint(sp) => {
-                        if let Some(mode) = &last_mode {
-                            autopilot.setpoint(&sp, mode);
+                        if framed {
                             latency.setpoint_out(Instant::now());
                         }
                         self.publish(&bus, &sp).await;
@@ -436,10 +433,9 @@ impl Daemon {
         estimation_inputs: &mut Vec<AnyMessage>,
         log: &mut UlogSink,
     ) {
-        let autopilot_now = ap_clock.now_us(self.clock.now_us()).unwrap_or(o.timestamp_sample);
         // Its age is timestamp - timestamp_sample, both on our autopilot's clock, for the peers
         // and for our own estimation alike.
-        o.timestamp = autopilot_now.max(o.timestamp_sample);
+        ap_clock.stamp_publication(&mut o, self.clock.now_us());
         let message = AnyMessage::MarkerObservation(o);
         log.log(&message, o.drone_id);
         estimation_inputs.push(message);

@@ -406,12 +406,29 @@ fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &Rea
 /// The load's true pose as a motion-capture system reports it (noise-free here).
 fn mocap(load: &slung_host_sim::px4::truth::BodyTruth) -> VehicleOdometry {
     let f = |v: [f64; 3]| v.map(|x| x as f32);
+    mocap_odometry(
+        0,
+        f(load.position_ned_m),
+        load.q_wxyz.map(|x| x as f32),
+        f(load.velocity_ned_m_s),
+    )
+}
+
+/// A pose and velocity in NED as a motion-capture system streams them: no rates, no variances.
+pub(crate) fn mocap_odometry(
+    timestamp_us: u64,
+    position: [f32; 3],
+    q: [f32; 4],
+    velocity: [f32; 3],
+) -> VehicleOdometry {
     VehicleOdometry {
+        timestamp: timestamp_us,
+        timestamp_sample: timestamp_us,
         pose_frame: VehicleOdometry::POSE_FRAME_NED,
-        position: f(load.position_ned_m),
-        q: load.q_wxyz.map(|x| x as f32),
+        position,
+        q,
         velocity_frame: VehicleOdometry::VELOCITY_FRAME_NED,
-        velocity: f(load.velocity_ned_m_s),
+        velocity,
         angular_velocity: [f32::NAN; 3],
         position_variance: [f32::NAN; 3],
         orientation_variance: [f32::NAN; 3],

@@ -5,6 +5,7 @@ use anyhow::Context;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use slung_firmware::Phase;
 use slung_firmware::daemon::DaemonConfig;
+use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_proto::ulog::file::{Dataset, UlogFile, Value};
 
 use super::model::Params;
@@ -14,8 +15,6 @@ use crate::logs::musls::{MuslsLog, StageName};
 
 /// The time base of a flight read from a ULog: 10 Hz, as the musls logs.
 const ULOG_SAMPLE_US: u64 = 100_000;
-/// The load's motion capture, as slungd and `fly` log it.
-const MOCAP_TOPIC: &str = slung_firmware::daemon::run::MOCAP_TOPIC;
 
 /// The drones' configuration a `fly` log holds, as the nominal model.
 fn nominal_rig(log: &UlogFile) -> anyhow::Result<Option<Params>> {

@@ -25,8 +25,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::Serialize;
+use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_host_sim::px4::camera_feed::to_proto;
-use slung_host_sim::px4::truth::{BodyTruth, Truth};
+use slung_host_sim::px4::truth::Truth;
 use slung_host_sim::px4::{Fleet, Link, MemoryPeer, memory_pair};
 use slung_host_sim::world::config::{Effects, Start};
 use slung_host_sim::world::{Scenario, World, WorldConfig};
@@ -34,11 +35,11 @@ use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
 use slung_proto::msg::{
     CableState, GroundCommand as GroundCommandMsg, SensorCombined, VehicleAttitude, VehicleLocalPosition,
-    VehicleOdometry,
 };
 use slung_proto::ulog::InfoValue;
 
 use crate::demo::gcs::{DroneView, Operator};
+use crate::demo::mocap_odometry;
 use crate::demo::record::{MISSION_ORDER, Recorder};
 use crate::demo::setup::{Endpoints, Plan, daemon_toml};
 use node::Node;
@@ -53,8 +54,6 @@ pub const TRUTH_LOAD_TOPIC: &str = "load_groundtruth_odometry";
 /// The drones' exact states (only with `--with-truth`), as PX4's SITL logs them.
 pub const TRUTH_DRONE_POSITION_TOPIC: &str = "vehicle_local_position_groundtruth";
 pub const TRUTH_DRONE_ATTITUDE_TOPIC: &str = "vehicle_attitude_groundtruth";
-/// The motion-capture topic, as slungd logs the ground station's stream.
-pub const MOCAP_TOPIC: &str = slung_firmware::daemon::run::MOCAP_TOPIC;
 /// Truth snapshots for the summary's scores (and the log, with truth): 50 Hz.
 const TRUTH_PERIOD_US: u64 = 20_000;
 /// After the last drone has landed and disarmed, keep flying this long.
@@ -313,20 +312,7 @@ impl Flight {
             self.log_any(&AnyMessage::SensorCombined(sample), 0)?;
         }
         for s in &mocap {
-            let odometry = VehicleOdometry {
-                timestamp: s.timestamp_us,
-                timestamp_sample: s.timestamp_us,
-                pose_frame: VehicleOdometry::POSE_FRAME_NED,
-                position: s.position_ned_m,
-                q: s.q_wxyz,
-                velocity_frame: VehicleOdometry::VELOCITY_FRAME_NED,
-                velocity: s.velocity_ned_m_s,
-                angular_velocity: [f32::NAN; 3],
-                position_variance: [f32::NAN; 3],
-                orientation_variance: [f32::NAN; 3],
-                velocity_variance: [f32::NAN; 3],
-                ..VehicleOdometry::default()
-            };
+            let odometry = mocap_odometry(s.timestamp_us, s.position_ned_m, s.q_wxyz, s.velocity_ned_m_s);
             self.log
                 .log_any_on(MOCAP_TOPIC, &AnyMessage::VehicleOdometry(odometry), 0)
                 .map_err(|e| anyhow::anyhow!("logging {MOCAP_TOPIC}: {e}"))?;
@@ -338,23 +324,19 @@ impl Flight {
     fn truth(&mut self, now_us: u64) -> anyhow::Result<()> {
         let truth = Truth::of(&self.fleet);
         if self.with_truth {
-            let body = |b: &BodyTruth| {
-                AnyMessage::VehicleOdometry(VehicleOdometry {
-                    timestamp: now_us,
-                    timestamp_sample: now_us,
-                    pose_frame: VehicleOdometry::POSE_FRAME_NED,
-                    position: b.position_ned_m.map(|v| v as f32),
-                    q: b.q_wxyz.map(|v| v as f32),
-                    velocity_frame: VehicleOdometry::VELOCITY_FRAME_NED,
-                    velocity: b.velocity_ned_m_s.map(|v| v as f32),
-                    ..VehicleOdometry::default()
-                })
-            };
+            let f = |v: [f64; 3]| v.map(|x| x as f32);
+            let load = &truth.load;
+            let load = mocap_odometry(
+                now_us,
+                f(load.position_ned_m),
+                load.q_wxyz.map(|x| x as f32),
+                f(load.velocity_ned_m_s),
+            );
             let on = |log: &mut FlightLog<Vec<u8>>, topic: &'static str, m: &AnyMessage, multi_id: u8| {
                 log.log_any_on(topic, m, multi_id)
                     .map_err(|e| anyhow::anyhow!("logging {topic}: {e}"))
             };
-            on(&mut self.log, TRUTH_LOAD_TOPIC, &body(&truth.load), 0)?;
+            on(&mut self.log, TRUTH_LOAD_TOPIC, &AnyMessage::VehicleOdometry(load), 0)?;
             let mut cables = CableState {
                 timestamp: now_us,
                 drone_id: 0,

@@ -11,11 +11,11 @@ use mavlink::dialects::common::MavMessage;
 use slung_firmware::Phase;
 use slung_firmware::core::{Accepted, Core, Inputs};
 use slung_firmware::daemon::DaemonConfig;
-use slung_firmware::daemon::autopilot::{AutopilotClock, Framer, Ids, Mapper};
+use slung_firmware::daemon::autopilot::{Framer, Ids, Mapper};
 use slung_firmware::estimation::Estimation;
 use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
-use slung_proto::msg::{CoreStep, LoadPoseEstimate, MarkerObservation, OffboardControlMode};
+use slung_proto::msg::{CoreStep, LoadPoseEstimate, MarkerObservation};
 
 /// What one core step sends.
 #[derive(Debug, Default)]
@@ -33,10 +33,9 @@ pub struct Node {
     inputs: Inputs,
     /// What arrived for the estimation since the last step (see `Estimation::take`).
     estimation_inputs: Vec<AnyMessage>,
+    /// Also the autopilot's clock: it is handed the node's (simulated) time, as slungd's is.
     mapper: Mapper,
     framer: Framer,
-    ap_clock: AutopilotClock,
-    last_mode: Option<OffboardControlMode>,
     wake_us: u64,
     /// Something arrived since the last step.
     pending: bool,
@@ -64,8 +63,6 @@ impl Node {
             estimation_inputs: Vec::new(),
             mapper: Mapper::new(ids),
             framer: Framer::new(ids),
-            ap_clock: AutopilotClock::default(),
-            last_mode: None,
             wake_us: 0,
             pending: false,
             estimate_period_us: (1e6 / config.estimator.publish_rate_hz) as u64,
@@ -95,8 +92,7 @@ impl Node {
     }
 
     fn log(&self, log: &mut FlightLog<Vec<u8>>, message: &AnyMessage) -> anyhow::Result<()> {
-        log.log_any(message, self.instance())
-            .map_err(|e| anyhow::anyhow!("logging {}: {e}", message.topic()))
+        log_to(log, message, self.instance())
     }
 
     /// Files a message for the core's next step, logged as slungd logs it.
@@ -123,12 +119,6 @@ impl Node {
                 continue;
             };
             let message = AnyMessage::from(t);
-            match &message {
-                AnyMessage::VehicleLocalPosition(p) => self.ap_clock.saw(p.timestamp, now_us),
-                AnyMessage::VehicleAttitude(a) => self.ap_clock.saw(a.timestamp, now_us),
-                AnyMessage::VehicleOdometry(o) => self.ap_clock.saw(o.timestamp, now_us),
-                _ => {}
-            }
             self.estimation_inputs.push(message);
             self.accept(message, log)?;
         }
@@ -161,8 +151,7 @@ impl Node {
         mut observation: MarkerObservation,
         log: &mut FlightLog<Vec<u8>>,
     ) -> anyhow::Result<AnyMessage> {
-        let autopilot_now = self.ap_clock.now_us(now_us).unwrap_or(observation.timestamp_sample);
-        observation.timestamp = autopilot_now.max(observation.timestamp_sample);
+        self.mapper.clock().stamp_publication(&mut observation, now_us);
         let message = AnyMessage::MarkerObservation(observation);
         self.log(log, &message)?;
         self.estimation_inputs.push(message);
@@ -194,43 +183,34 @@ impl Node {
             // A refused observation changes nothing; slungd only traces it.
             let _ = self.estimation.take(now_us, &m);
         }
-        log.log_any(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), self.instance())
-            .map_err(|e| anyhow::anyhow!("logging core_step: {e}"))?;
+        self.log(log, &AnyMessage::CoreStep(CoreStep { timestamp: now_us }))?;
         let inputs = std::mem::take(&mut self.inputs);
         let out = self.core.step(now_us, &inputs);
         self.steps += 1;
         // The daemon's bounds: no busy loop, and never more than 100 ms asleep.
         self.wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
         let mut sent = Sent::default();
-        let messages: Vec<AnyMessage> = out.messages().collect();
-        let heartbeat = out.heartbeat;
-        for message in messages {
-            self.log(log, &message)?;
-            match message {
-                AnyMessage::VehicleCommand(c) => match self.framer.command(&c) {
-                    Ok(frame) => sent.to_autopilot.extend_from_slice(&frame),
-                    // slungd can only warn; here it is a core bug worth stopping for.
-                    Err(e) => anyhow::bail!(
-                        "drone {}: vehicle command {} has no MAVLink form: {e}",
-                        self.drone_id,
-                        c.command
-                    ),
-                },
-                AnyMessage::OffboardControlMode(mode) => self.last_mode = Some(mode),
-                AnyMessage::TrajectorySetpoint(sp) => {
-                    if let Some(mode) = &self.last_mode {
-                        sent.to_autopilot.extend_from_slice(&self.framer.setpoint(&sp, mode));
-                    }
-                }
-                _ => {}
+        let instance = self.drone_id - 1;
+        for message in out.messages() {
+            log_to(log, &message, instance)?;
+            match self.framer.output(&message) {
+                Some(Ok(frame)) => sent.to_autopilot.extend_from_slice(&frame),
+                // slungd can only warn; here it is a core bug worth stopping for.
+                Some(Err(e)) => anyhow::bail!("drone {}: {} has no MAVLink form: {e}", self.drone_id, message.topic()),
+                None => {}
             }
             sent.messages.push(message);
         }
-        if heartbeat {
+        if out.heartbeat {
             sent.to_autopilot.extend_from_slice(&self.framer.heartbeat());
         }
         Ok(Some(sent))
     }
+}
+
+fn log_to(log: &mut FlightLog<Vec<u8>>, message: &AnyMessage, multi_id: u8) -> anyhow::Result<()> {
+    log.log_any(message, multi_id)
+        .map_err(|e| anyhow::anyhow!("logging {}: {e}", message.topic()))
 }
 
 /// A daemon config from its TOML text (the demo's generator), its errors naming the drone.
