@@ -2,19 +2,31 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use common::Fleet;
 use slung_firmware::{GroundCommand, Phase};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+// Per thread, because the test harness's own threads allocate while a step runs.
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_allocation() {
+    // A thread being torn down has no counter left; it is not the test's thread.
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations_so_far() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: forwards to the system allocator unchanged; only counts calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: same layout contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -23,7 +35,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: as for `alloc` and `dealloc`.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -34,6 +46,14 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_makes_zero_heap_allocations_in_every_phase() {
+    let before = allocations_so_far();
+    std::hint::black_box(Box::new(0u64));
+    assert_eq!(
+        allocations_so_far() - before,
+        1,
+        "the counter must see this thread's allocations"
+    );
+
     let mut fleet = Fleet::new(3);
     let mut steps = 0usize;
     let mut allocations = 0usize;
@@ -43,9 +63,9 @@ fn step_makes_zero_heap_allocations_in_every_phase() {
             for i in 0..fleet.n() {
                 let inputs = fleet.inputs_for(i);
                 let now = fleet.now_us;
-                let before = ALLOCATIONS.load(Ordering::Relaxed);
+                let before = allocations_so_far();
                 let out = fleet.cores[i].step(now, &inputs);
-                allocations += ALLOCATIONS.load(Ordering::Relaxed) - before;
+                allocations += allocations_so_far() - before;
                 steps += 1;
                 if let Some(s) = out.peer_status {
                     fleet.statuses[i] = Some(s);
