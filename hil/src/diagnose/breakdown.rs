@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::evaluate::{Replay, Residuals};
+use super::evaluate::{Replay, Residuals, residuals};
 use super::flight::Flight;
+use super::model::Params;
 
 const CHANNELS: [&str; 6] = [
     "load_pos_north",
@@ -76,7 +77,7 @@ pub struct RegimeBin {
 }
 
 fn regime_values(flight: &Flight, k: usize) -> [f64; 3] {
-    let (vel, _) = flight.load_rates_at(k);
+    let vel = flight.load_fit[k].vel;
     let t = flight.t_s[k];
     let h = 0.1;
     let acc = (0..flight.drones())
@@ -195,23 +196,53 @@ pub fn bands(flights: &[Flight], res: &Residuals) -> Vec<Band> {
         .collect()
 }
 
-/// The gap a perfect model would still show: the measurement noise at each scored sample, at the
-/// restart state, and the restart velocity's error (a central difference of noisy positions)
-/// carried across the window.
-pub fn noise_floor(flights: &[Flight], sigma_m: f64, replay: &Replay) -> super::NoiseFloor {
-    let dt = flights
+/// The gap a perfect model would still show, measured rather than assumed: each flight is replayed
+/// again with fresh noise like its own added to every logged track (the load's and the drones'),
+/// and the replay's change is the part of the residual the noise makes; the noise on the scored
+/// samples themselves adds its own. The load's attitude noise is not estimated (the mocap's
+/// orientation is taken as exact), so the attitude floor holds the noise the positions cause.
+pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, replay: &Replay) -> super::NoiseFloor {
+    let load_sigma: Vec<f64> = flights.iter().map(|f| f.position_noise_m().unwrap_or(0.0)).collect();
+    let drone_sigma: Vec<Vec<f64>> = flights
         .iter()
-        .map(|f| f.duration_s() / (f.len().max(2) - 1) as f64)
-        .fold(f64::INFINITY, f64::min);
-    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.1 };
-    let sigma_v = sigma_m / (2f64.sqrt() * dt);
-    let per_axis = 2.0 * sigma_m * sigma_m + sigma_v * sigma_v * replay.window_s * replay.window_s / 3.0;
-    let pos = (3.0 * per_axis).sqrt();
-    // Attitude from marker positions about the attachment radius: the same noise over 0.1 m.
-    let att = (pos / 0.1).to_degrees();
+        .map(|f| {
+            f.drone_tracks
+                .iter()
+                .map(|t| t.position_noise_m().unwrap_or(0.0))
+                .collect()
+        })
+        .collect();
+    let noisy: Vec<Flight> = flights
+        .iter()
+        .enumerate()
+        .map(|(i, f)| f.with_noise(load_sigma[i], &drone_sigma[i], NOISE_SEED + i as u64))
+        .collect();
+    let shaken = residuals(&noisy, params, replay);
+    let (mut pos, mut att, mut n) = (0.0, 0.0, 0usize);
+    // The same windows start at the same samples: the targets are untouched.
+    for (a, b) in clean.samples.iter().zip(&shaken.samples) {
+        if (a.flight, a.sample) != (b.flight, b.sample) {
+            continue;
+        }
+        pos += (a.pos_m - b.pos_m).norm_squared() + 3.0 * load_sigma[a.flight].powi(2);
+        att += (a.att_rad - b.att_rad).norm_squared();
+        n += 1;
+    }
+    let n = n.max(1) as f64;
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
     super::NoiseFloor {
-        load_pos_rms_m: pos,
-        load_att_rms_deg: att,
-        position_sigma_m: sigma_m,
+        load_pos_rms_m: (pos / n).sqrt(),
+        load_att_rms_deg: (att / n).sqrt().to_degrees(),
+        position_sigma_m: mean(&load_sigma),
+        drone_position_sigma_m: mean(&drone_sigma.concat()),
     }
 }
+
+/// The noise floor's draws are the same on every run.
+const NOISE_SEED: u64 = 0x5eed;

@@ -245,6 +245,7 @@ mod tests {
         for (k, pos) in flights[1].load_pos.iter_mut().enumerate() {
             pos.x += 0.02 * (k as f64 * 0.3).sin();
         }
+        flights[1] = flights[1].clone().with_tracks_from_samples();
         let replay = Replay::default();
         let one = residuals_on(&flights, &p, &replay, 1);
         assert!(one.windows.iter().all(|&w| w >= 3), "{:?}", one.windows);

@@ -9,12 +9,23 @@ use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_proto::ulog::file::{Dataset, UlogFile, Value};
 
 use super::model::Params;
+use super::smoothing::local_quadratic;
 use crate::fly::DRONE_CONFIG_INFO_KEY;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::logs::musls::{MuslsLog, StageName};
 
 /// The time base of a flight read from a ULog: 10 Hz, as the musls logs.
 const ULOG_SAMPLE_US: u64 = 100_000;
+/// Half the span the drones' measured positions are smoothed over: their estimates' noise would
+/// otherwise shake the cables' upper ends (and, through the cables' damping, the load). Drone
+/// motion at the swing's frequencies passes with well under 1 % loss.
+const DRONE_SMOOTHING_HALF_WIDTH_S: f64 = 0.3;
+/// Half the span the load's restart velocity is fitted over: wide enough to average the motion
+/// capture's noise at 100 Hz, short against the swing (a 2 % slope loss at 2 rad/s).
+const LOAD_RATE_HALF_WIDTH_S: f64 = 0.15;
 
 /// The drones' configuration a `fly` log holds, as the nominal model.
 fn nominal_rig(log: &UlogFile) -> anyhow::Result<Option<Params>> {
@@ -31,6 +42,8 @@ fn nominal_rig(log: &UlogFile) -> anyhow::Result<Option<Params>> {
 /// One logged series of positions or attitudes, interpolated between its samples.
 struct Series<T> {
     t_us: Vec<u64>,
+    /// The same times in seconds, for fits.
+    t_s: Vec<f64>,
     values: Vec<T>,
 }
 
@@ -52,6 +65,7 @@ impl<T: Copy> Series<T> {
         }
         let mut series = Series {
             t_us: Vec::with_capacity(t_us.len()),
+            t_s: Vec::new(),
             values: Vec::with_capacity(t_us.len()),
         };
         for (k, &t) in t_us.iter().enumerate() {
@@ -67,6 +81,7 @@ impl<T: Copy> Series<T> {
         if series.t_us.len() < 2 {
             anyhow::bail!("fewer than two valid samples");
         }
+        series.t_s = series.t_us.iter().map(|&t| t as f64 * 1e-6).collect();
         Ok(series)
     }
 
@@ -107,6 +122,84 @@ fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, s: f64) -> UnitQuater
     a.slerp(b, s)
 }
 
+/// A body's track as logged: positions (and, for the load, attitudes) at their own sample times.
+#[derive(Debug, Clone, Default)]
+pub struct Track {
+    pub t_s: Vec<f64>,
+    pub pos: Vec<Vector3<f64>>,
+    /// At the same times; empty where the attitude is not fitted (the drones').
+    pub att: Vec<UnitQuaternion<f64>>,
+    /// False for a sample to leave out (a repeat during a mocap dropout).
+    pub valid: Vec<bool>,
+}
+
+impl Track {
+    fn position(&self, k: usize) -> Option<Vector3<f64>> {
+        self.valid[k].then(|| self.pos[k])
+    }
+
+    /// The position at `t_s` smoothed over `half_width_s` each side; interpolated where too few
+    /// samples are in reach.
+    fn smoothed(&self, t_s: f64, half_width_s: f64) -> Vector3<f64> {
+        if let Some(fit) = local_quadratic(&self.t_s, |k| self.position(k), t_s, half_width_s) {
+            return fit.value;
+        }
+        let k = self
+            .t_s
+            .partition_point(|&x| x <= t_s)
+            .clamp(1, self.t_s.len().max(2) - 1);
+        let (t0, t1) = (self.t_s[k - 1], self.t_s[k]);
+        let s = if t1 > t0 {
+            ((t_s - t0) / (t1 - t0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self.pos[k - 1].lerp(&self.pos[k], s)
+    }
+
+    /// Position, velocity and body angular velocity at `t_s`, fitted over `LOAD_RATE_HALF_WIDTH_S`
+    /// each side; `centre` is the attitude at `t_s`, which the rotations are taken relative to.
+    /// Interpolated position and zero rates where too few samples are in reach.
+    fn fit(&self, t_s: f64, centre: UnitQuaternion<f64>) -> LoadFit {
+        let h = LOAD_RATE_HALF_WIDTH_S;
+        let (pos, vel) = match local_quadratic(&self.t_s, |k| self.position(k), t_s, h) {
+            Some(f) => (f.value, f.rate),
+            None => (self.smoothed(t_s, h), Vector3::zeros()),
+        };
+        // d/dt log(q_c^-1 q(t)) at the centre is the body rate.
+        let relative = |k: usize| self.valid[k].then(|| (centre.inverse() * self.att[k]).scaled_axis());
+        let omega = local_quadratic(&self.t_s, relative, t_s, h).map_or_else(Vector3::zeros, |f| f.rate);
+        LoadFit { pos, vel, omega }
+    }
+
+    /// Position noise (one axis, metres) from the fourth differences of the track: for white
+    /// noise they have variance 70 sigma^2, and smooth motion contributes little between samples
+    /// this close.
+    pub fn position_noise_m(&self) -> Option<f64> {
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for k in 2..self.pos.len().saturating_sub(2) {
+            if !(k - 2..=k + 2).all(|j| self.valid[j]) {
+                continue;
+            }
+            let p = &self.pos;
+            let d4 = p[k - 2] - p[k - 1] * 4.0 + p[k] * 6.0 - p[k + 1] * 4.0 + p[k + 2];
+            sum += d4.norm_squared() / 3.0;
+            n += 1;
+        }
+        (n > 0).then(|| (sum / n as f64 / 70.0).sqrt())
+    }
+}
+
+/// The load's state fitted to its track around one sample: the model's state at a restart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadFit {
+    pub pos: Vector3<f64>,
+    pub vel: Vector3<f64>,
+    /// Body frame (FRD).
+    pub omega: Vector3<f64>,
+}
+
 /// One flight's measured motion.
 #[derive(Debug, Clone)]
 pub struct Flight {
@@ -118,13 +211,18 @@ pub struct Flight {
     pub load_att: Vec<UnitQuaternion<f64>>,
     /// False where the load's measurement is a repeat of the previous one (a mocap dropout).
     pub load_valid: Vec<bool>,
-    /// `[drone][sample]`.
+    /// The load's state fitted to its track around each sample.
+    pub load_fit: Vec<LoadFit>,
+    /// `[drone][sample]`, smoothed.
     pub drone_pos: Vec<Vec<Vector3<f64>>>,
     pub drone_att: Vec<Vec<UnitQuaternion<f64>>>,
     /// Down coordinate of the load's centre when it rests on the ground.
     pub ground_z_m: f64,
     /// The rig the log says the drones were configured with (a `fly` log's), if it says.
     pub nominal: Option<Params>,
+    /// The tracks as logged, which `load_fit` and `drone_pos` are derived from.
+    pub load_track: Track,
+    pub drone_tracks: Vec<Track>,
 }
 
 /// Position, velocity and attitude of one drone at a time between samples.
@@ -161,11 +259,14 @@ impl Flight {
             load_pos: Vec::with_capacity(log.samples.len()),
             load_att: Vec::with_capacity(log.samples.len()),
             load_valid: Vec::with_capacity(log.samples.len()),
+            load_fit: Vec::new(),
             drone_pos: vec![Vec::with_capacity(log.samples.len()); n],
             drone_att: vec![Vec::with_capacity(log.samples.len()); n],
             // The musls mocap frame has its origin on the floor: the resting load reads z = 0.
             ground_z_m: 0.0,
             nominal: None,
+            load_track: Track::default(),
+            drone_tracks: Vec::new(),
         };
         for s in &log.samples {
             // The simulation logs several lines per 10 ms before its mission: keep strictly increasing time.
@@ -182,7 +283,7 @@ impl Flight {
                 flight.drone_att[i].push(s.drone_truth[i].att);
             }
         }
-        flight
+        flight.with_tracks_from_samples()
     }
 
     /// A flight log in ULog (what `slung-hil fly` writes): the load from `vehicle_mocap_odometry`,
@@ -241,11 +342,28 @@ impl Flight {
             load_pos: Vec::new(),
             load_att: Vec::new(),
             load_valid: Vec::new(),
+            load_fit: Vec::new(),
             drone_pos: vec![Vec::new(); drones.len()],
             drone_att: vec![Vec::new(); drones.len()],
             // The load rests on the ground when the log starts.
             ground_z_m: load_pos.values[0].z,
             nominal,
+            load_track: Track {
+                t_s: load_pos.t_s.clone(),
+                pos: load_pos.values.clone(),
+                // The attitude series may have its own samples; the track takes the positions'.
+                att: load_pos.t_us.iter().map(|&t| load_att.at(t, slerp)).collect(),
+                valid: vec![true; load_pos.values.len()],
+            },
+            drone_tracks: drones
+                .iter()
+                .map(|(p, _)| Track {
+                    t_s: p.t_s.clone(),
+                    pos: p.values.clone(),
+                    att: Vec::new(),
+                    valid: vec![true; p.values.len()],
+                })
+                .collect(),
         };
         let mut t_us = start_us;
         while t_us <= end_us {
@@ -255,12 +373,12 @@ impl Flight {
             flight.load_pos.push(load_pos.at(t_us, lerp));
             flight.load_att.push(load_att.at(t_us, slerp));
             flight.load_valid.push(true);
-            for (i, (p, a)) in drones.iter().enumerate() {
-                flight.drone_pos[i].push(p.at(t_us, lerp));
+            for (i, (_, a)) in drones.iter().enumerate() {
                 flight.drone_att[i].push(a.at(t_us, slerp));
             }
             t_us += ULOG_SAMPLE_US;
         }
+        flight.derive();
         Ok(flight)
     }
 
@@ -321,42 +439,66 @@ impl Flight {
         DroneState { pos, vel, att }
     }
 
-    /// The load's velocity and body angular velocity at sample k, by central differences over the
-    /// nearest valid neighbours (the model's initial state at a restart).
-    pub fn load_rates_at(&self, k: usize) -> (Vector3<f64>, Vector3<f64>) {
-        let prev = (0..k).rev().find(|&j| self.load_valid[j]);
-        let next = (k + 1..self.len()).find(|&j| self.load_valid[j]);
-        let (a, b) = match (prev, next) {
-            (Some(a), Some(b)) => (a, b),
-            (None, Some(b)) => (k, b),
-            (Some(a), None) => (a, k),
-            (None, None) => return (Vector3::zeros(), Vector3::zeros()),
+    /// A flight whose samples are its tracks (a log with nothing finer than its time base), what
+    /// the model takes derived from them.
+    pub(crate) fn with_tracks_from_samples(mut self) -> Self {
+        self.load_track = Track {
+            t_s: self.t_s.clone(),
+            pos: self.load_pos.clone(),
+            att: self.load_att.clone(),
+            valid: self.load_valid.clone(),
         };
-        let dt = self.t_s[b] - self.t_s[a];
-        if dt <= 0.0 {
-            return (Vector3::zeros(), Vector3::zeros());
-        }
-        let vel = (self.load_pos[b] - self.load_pos[a]) / dt;
-        // q_b = q_a exp(w dt) with w in the body frame.
-        let dq = self.load_att[a].inverse() * self.load_att[b];
-        let omega = dq.scaled_axis() / dt;
-        (vel, omega)
+        self.drone_tracks = self
+            .drone_pos
+            .iter()
+            .map(|pos| Track {
+                t_s: self.t_s.clone(),
+                pos: pos.clone(),
+                att: Vec::new(),
+                valid: vec![true; pos.len()],
+            })
+            .collect();
+        self.derive();
+        self
     }
 
-    /// Mocap position noise (one axis, metres) from the fourth differences of the load's track:
-    /// for white noise they have variance 70 sigma^2, and smooth motion contributes little at 10 Hz.
-    pub fn position_noise_m(&self) -> Option<f64> {
-        let mut sum = 0.0;
-        let mut n = 0usize;
-        for k in 2..self.len().saturating_sub(2) {
-            if !(k - 2..=k + 2).all(|j| self.load_valid[j]) {
-                continue;
-            }
-            let p = &self.load_pos;
-            let d4 = p[k - 2] - p[k - 1] * 4.0 + p[k] * 6.0 - p[k + 1] * 4.0 + p[k + 2];
-            sum += d4.norm_squared() / 3.0;
-            n += 1;
+    /// Derives what the model takes from the logged tracks: the drones' positions on the time
+    /// base, smoothed, and the load's fitted state at each sample.
+    pub(crate) fn derive(&mut self) {
+        for (i, track) in self.drone_tracks.iter().enumerate() {
+            self.drone_pos[i] = self
+                .t_s
+                .iter()
+                .map(|&t| track.smoothed(t, DRONE_SMOOTHING_HALF_WIDTH_S))
+                .collect();
         }
-        (n > 0).then(|| (sum / n as f64 / 70.0).sqrt())
+        self.load_fit = (0..self.len())
+            .map(|k| self.load_track.fit(self.t_s[k], self.load_att[k]))
+            .collect();
+    }
+
+    /// The load's measurement noise (one axis, metres), from its track.
+    pub fn position_noise_m(&self) -> Option<f64> {
+        self.load_track.position_noise_m()
+    }
+
+    /// The same flight with Gaussian noise of `load_sigma_m` added to the load's logged positions
+    /// and of `drone_sigma_m[i]` to drone i's, everything the model takes derived again: how the
+    /// replay responds to measurement noise like the log's own.
+    pub fn with_noise(&self, load_sigma_m: f64, drone_sigma_m: &[f64], seed: u64) -> Flight {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut noisy = self.clone();
+        let mut shake = |track: &mut Track, sigma: f64| {
+            for p in &mut track.pos {
+                let n: [f64; 3] = core::array::from_fn(|_| StandardNormal.sample(&mut rng));
+                *p += Vector3::from(n) * sigma;
+            }
+        };
+        shake(&mut noisy.load_track, load_sigma_m);
+        for (track, &sigma) in noisy.drone_tracks.iter_mut().zip(drone_sigma_m) {
+            shake(track, sigma);
+        }
+        noisy.derive();
+        noisy
     }
 }

@@ -19,6 +19,7 @@ pub mod flight;
 pub mod model;
 pub mod reference;
 pub mod report;
+pub mod smoothing;
 
 use std::path::PathBuf;
 
@@ -34,8 +35,11 @@ use model::Params;
 pub const MAX_SELECTED: usize = 3;
 /// A held-out gain is significant when the paired t statistic over windows exceeds this...
 const T_CRITICAL: f64 = 2.0;
-/// ...and the position gap shrinks by more than this fraction of the noise floor.
+/// ...and the position gap shrinks by more than this fraction of the noise floor...
 const MIN_GAIN_OF_NOISE_FLOOR: f64 = 0.1;
+/// ...and by more than a millimetre: below that no effect is worth a user's attention, and on
+/// noise-free data the floor alone would let any fit to round-off through.
+const MIN_GAIN_M: f64 = 1e-3;
 
 /// What the diagnosis was given.
 #[derive(Debug, Clone, Default)]
@@ -80,8 +84,11 @@ pub struct FinalReport {
 pub struct NoiseFloor {
     pub load_pos_rms_m: f64,
     pub load_att_rms_deg: f64,
-    /// Per-axis mocap position noise the floor is built from.
+    /// Per-axis position noise of the load's measurement the floor is built from (mean over the
+    /// held-out flights).
     pub position_sigma_m: f64,
+    /// The same for the drones' measured positions (mean over drones and flights).
+    pub drone_position_sigma_m: f64,
 }
 
 /// The whole diagnosis (the contract's JSON).
@@ -242,13 +249,8 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
         anyhow::bail!("--train: no sample with the load lifted to fit the effects on");
     }
     let gap0 = nominal_holdout.gap();
-    let sigma = holdout
-        .iter()
-        .chain(&train)
-        .filter_map(Flight::position_noise_m)
-        .fold(f64::INFINITY, f64::min);
-    let sigma = if sigma.is_finite() { sigma } else { 0.0 };
-    let noise_floor = breakdown::noise_floor(&holdout, sigma, &replay);
+    progress("noise floor");
+    let noise_floor = breakdown::noise_floor(&holdout, &nominal, &nominal_holdout, &replay);
 
     let mut effects_report = Vec::new();
     let mut current = nominal.clone();
@@ -282,8 +284,9 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                 });
             }
             let gain = current_gap - cand.holdout.gap().load_pos_rms_m;
-            let significant =
-                cand.identifiable && t > T_CRITICAL && gain > MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m;
+            let significant = cand.identifiable
+                && t > T_CRITICAL
+                && gain > MIN_GAIN_M.max(MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m);
             if round == 0
                 && let Some(r) = effects_report.last_mut()
             {

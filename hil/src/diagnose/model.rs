@@ -17,6 +17,12 @@ pub const NOMINAL_STIFFNESS_N: f64 = 1.0e5;
 const GROUND_STIFFNESS_N_M: f64 = 2.0e4;
 const GROUND_DAMPING_N_S_M: f64 = 400.0;
 
+/// A load slower than these hangs still.
+const STILL_SPEED_M_S: f64 = 0.1;
+const STILL_RATE_RAD_S: f64 = 0.05;
+/// Still samples enough to place the attachments by (a second at 10 Hz).
+const MIN_STILL_SAMPLES: usize = 10;
+
 /// The model's parameters: the nominal rig plus every candidate effect (zero = absent).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
@@ -119,14 +125,24 @@ pub struct LoadState {
 }
 
 /// Where each cable meets the load, in the load's body frame, found from the flight itself: while
-/// the load hangs, each attachment lies towards its drone (the mean direction over lifted samples).
+/// the load hangs still, each attachment lies towards its drone (the mean direction over those
+/// samples). Moving samples would bias it: a load turning with its formation lags it.
 pub fn attachment_points(flight: &Flight, params: &Params) -> Vec<Vector3<f64>> {
+    let lifted = |k: usize| flight.load_valid[k] && flight.ground_z_m - flight.load_pos[k].z > 0.3;
+    let still = |k: usize| {
+        flight.load_fit[k].vel.norm() < STILL_SPEED_M_S && flight.load_fit[k].omega.norm() < STILL_RATE_RAD_S
+    };
+    let hanging_still: Vec<usize> = (0..flight.len()).filter(|&k| lifted(k) && still(k)).collect();
+    // A flight that never hangs still: every lifted sample.
+    let samples = if hanging_still.len() >= MIN_STILL_SAMPLES {
+        hanging_still
+    } else {
+        (0..flight.len()).filter(|&k| lifted(k)).collect()
+    };
     (0..flight.drones())
         .map(|i| {
             let mut sum = Vector3::zeros();
-            for k in
-                (0..flight.len()).filter(|&k| flight.load_valid[k] && flight.ground_z_m - flight.load_pos[k].z > 0.3)
-            {
+            for &k in &samples {
                 let body = flight.load_att[k].inverse() * (flight.drone_pos[i][k] - flight.load_pos[k]);
                 let horizontal = Vector3::new(body.x, body.y, 0.0);
                 if horizontal.norm() > 1e-6 {
@@ -148,12 +164,12 @@ pub fn attachment_points(flight: &Flight, params: &Params) -> Vec<Vector3<f64>> 
 /// model allows, by cyclic projection onto each cable's reach. Without the projection a model with
 /// shorter cables than the rig starts with its cables overstretched.
 pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f64>], k: usize) -> LoadState {
-    let (vel, omega) = flight.load_rates_at(k);
+    let fit = flight.load_fit[k];
     let mut state = LoadState {
-        pos: flight.load_pos[k],
-        vel,
+        pos: fit.pos,
+        vel: fit.vel,
         att: flight.load_att[k],
-        omega,
+        omega: fit.omega,
     };
     let t0_s = flight.t_s[k];
     let length = (params.cable_length_m + params.cable_length_error_m).max(0.1);
@@ -279,6 +295,7 @@ pub fn predict(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::diagnose::flight::Track;
 
     /// Drones hovering still on a circle of radius `r` (one drone: straight above), the load below.
     pub(crate) fn hovering_flight(drones: usize, r: f64, seconds: f64, p: &Params) -> Flight {
@@ -297,11 +314,15 @@ pub(crate) mod tests {
             load_pos: vec![Vector3::new(0.0, 0.0, -1.0); n],
             load_att: vec![UnitQuaternion::identity(); n],
             load_valid: vec![true; n],
+            load_fit: Vec::new(),
             drone_pos,
             drone_att: vec![vec![UnitQuaternion::identity(); n]; drones],
             ground_z_m: 0.0,
             nominal: None,
+            load_track: Track::default(),
+            drone_tracks: Vec::new(),
         }
+        .with_tracks_from_samples()
     }
 
     fn at_rest(pos: Vector3<f64>) -> LoadState {

@@ -280,6 +280,9 @@ impl Vehicle {
         let odo = &snap.odometry;
         let now = snap.time_us;
         let boot_ms = (now / 1000) as u32;
+        // PX4 stamps its estimates with the EKF's publication, which follows the sample by well
+        // under a millisecond, not with the time the MAVLink stream happens to send them.
+        let estimated_us = if odo.timestamp > 0 { odo.timestamp } else { now };
         let message = match id {
             0 => MavMessage::HEARTBEAT(heartbeat_from_status(&c.status)),
             1 => MavMessage::SYS_STATUS(self.sys_status()),
@@ -293,7 +296,7 @@ impl Vehicle {
                 let pitch = (2.0 * (q[0] * q[2] - q[3] * q[1])).clamp(-1.0, 1.0).asin();
                 let [rollspeed, pitchspeed, yawspeed] = odo.angular_velocity;
                 MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: boot_ms,
+                    time_boot_ms: (estimated_us / 1000) as u32,
                     roll,
                     pitch,
                     yaw: snap.state.yaw_rad,
@@ -304,14 +307,14 @@ impl Vehicle {
             }
             31 => {
                 let att = VehicleAttitude {
-                    timestamp: now,
+                    timestamp: estimated_us,
                     timestamp_sample: odo.timestamp_sample,
                     q: odo.q,
                     ..VehicleAttitude::default()
                 };
                 MavMessage::ATTITUDE_QUATERNION(attitude_to_mavlink(&att, odo.angular_velocity))
             }
-            32 => MavMessage::LOCAL_POSITION_NED(local_position_to_mavlink(&local_position(odo, now))),
+            32 => MavMessage::LOCAL_POSITION_NED(local_position_to_mavlink(&local_position(odo, estimated_us))),
             105 => MavMessage::HIGHRES_IMU(highres_imu(snap)),
             111 => MavMessage::TIMESYNC(TIMESYNC_DATA {
                 tc1: 0,
@@ -368,9 +371,9 @@ impl Vehicle {
     }
 }
 
-fn local_position(odo: &VehicleOdometry, now_us: u64) -> VehicleLocalPosition {
+fn local_position(odo: &VehicleOdometry, timestamp_us: u64) -> VehicleLocalPosition {
     VehicleLocalPosition {
-        timestamp: now_us,
+        timestamp: timestamp_us,
         timestamp_sample: odo.timestamp_sample,
         xy_valid: true,
         z_valid: true,

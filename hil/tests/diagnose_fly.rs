@@ -1,0 +1,143 @@
+//! The gap diagnosis on flights `slung-hil fly` logged in the full-order world (15-link chains,
+//! noisy sensors), written without the truth: the effect the world adds is hidden from the tool,
+//! which must find it, fit it and shrink the held-out gap; on clean flights it must add nothing.
+
+use std::path::{Path, PathBuf};
+
+use slung_hil::diagnose::evaluate::{Replay, residuals};
+use slung_hil::diagnose::flight::Flight;
+use slung_hil::diagnose::{Diagnosis, Inputs, diagnose};
+use slung_hil::fly::{FlyOptions, fly};
+use slung_proto::ulog::file::UlogFile;
+
+/// A mission in the full-order world; `trajectory`, `[world]` cable and `[effects]` filled in.
+fn scenario(trajectory: &str, cable: &str, effects: &str, noise_m: f64) -> String {
+    format!(
+        r#"
+[mission]
+drones = 3
+trajectory = "{trajectory}"
+radius_m = 2.0
+speed_m_s = 1.5
+duration_s = 20.0
+
+[world]
+cable = "{cable}"
+cable_length_m = 2.19
+cable_links = 15
+load_mass_kg = 1.62
+formation_radius_m = 1.0
+
+[effects]
+{effects}
+
+[sensors]
+position_noise_m = {noise_m}
+pixel_noise_px = 0.5
+mocap_noise_m = {noise_m}
+"#
+    )
+}
+
+/// Flies `text` with `seed` into `dir/name.ulg` (no truth) and returns the log's path.
+fn flown(dir: &Path, name: &str, text: &str, seed: u64) -> PathBuf {
+    let scenario = dir.join(format!("{name}.toml"));
+    std::fs::write(&scenario, text).unwrap();
+    let out = dir.join(format!("{name}.ulg"));
+    let summary = fly(&FlyOptions {
+        scenario,
+        out: out.clone(),
+        seed: Some(seed),
+        with_truth: false,
+    })
+    .expect("fly runs");
+    assert!(summary.completed, "{name}: {:?}", summary.failures);
+    out
+}
+
+/// Two circles to fit on and a figure eight held out, all with `effects`; diagnosed.
+fn diagnosed(name: &str, effects: &str, seed: u64) -> Diagnosis {
+    let dir = tempfile::tempdir().unwrap();
+    let circle = scenario("circle", "chain", effects, NOISE_M);
+    let figure8 = scenario("figure8", "chain", effects, NOISE_M);
+    let inputs = Inputs {
+        train: vec![
+            flown(dir.path(), &format!("{name}_circle_a"), &circle, seed),
+            flown(dir.path(), &format!("{name}_circle_b"), &circle, seed + 1),
+        ],
+        holdout: vec![flown(dir.path(), &format!("{name}_figure8"), &figure8, seed + 2)],
+        reference_sim: Vec::new(),
+    };
+    let d = diagnose(&inputs, |_| {}).expect("the fly logs diagnose");
+    eprintln!("{}", slung_hil::diagnose::report::markdown(&d));
+    d
+}
+
+/// Drone and load position noise: a motion-capture lab's (the drones' estimates fuse it).
+const NOISE_M: f64 = 0.003;
+
+fn fitted(d: &Diagnosis, effect: &str, param: &str) -> f64 {
+    let report = d
+        .effects
+        .iter()
+        .find(|e| e.name == effect)
+        .expect("every candidate is reported");
+    let params = report.params.as_ref().expect("identifiable");
+    params[param].as_f64().expect("a number")
+}
+
+#[test]
+fn the_nominal_model_replays_a_taut_noise_free_world_exactly() {
+    // The world with taut cables and no noise is the nominal model itself: what is left is the
+    // 10 Hz resampling. This pins the timing of the logged states (a stale time stamp on the
+    // drones' positions shows as several millimetres here).
+    let dir = tempfile::tempdir().unwrap();
+    let log = flown(dir.path(), "taut", &scenario("circle", "taut", "", 0.0), 1);
+    let flight = Flight::from_ulog(&UlogFile::open(&log).unwrap(), "taut".into()).unwrap();
+    let nominal = flight.nominal.clone().expect("a fly log says its rig");
+    let gap = residuals(&[flight], &nominal, &Replay::default()).gap();
+    assert!(gap.load_pos_rms_m < 1.5e-3, "{gap:?}");
+    assert!(gap.load_att_rms_deg < 1.0, "{gap:?}");
+}
+
+#[test]
+fn a_longer_cable_is_found_fitted_and_removed_on_a_held_out_shape() {
+    let d = diagnosed("length", "cable_length_error_m = 0.1", 1);
+    assert_eq!(d.effects[0].name, "cable_length_error", "top-ranked");
+    assert_eq!(d.selected.first().copied(), Some("cable_length_error"));
+    let length = fitted(&d, "cable_length_error", "cable_length_error_m");
+    assert!((length - 0.1).abs() < 0.025, "fitted {length} m");
+    assert!(
+        d.effects[0].holdout_shrink >= 0.6,
+        "shrink {}",
+        d.effects[0].holdout_shrink
+    );
+}
+
+#[test]
+fn a_latency_in_the_drones_states_is_found_fitted_and_removed() {
+    let d = diagnosed("latency", "sensor_latency_s = 0.05", 4);
+    assert_eq!(d.effects[0].name, "sensor_latency", "top-ranked");
+    let latency = fitted(&d, "sensor_latency", "sensor_latency_s");
+    assert!((latency - 0.05).abs() < 0.0125, "fitted {latency} s");
+    assert!(
+        d.effects[0].holdout_shrink >= 0.6,
+        "shrink {}",
+        d.effects[0].holdout_shrink
+    );
+}
+
+#[test]
+fn clean_flights_select_nothing_and_sit_on_the_measured_noise_floor() {
+    let d = diagnosed("clean", "", 11);
+    assert!(d.selected.is_empty(), "selected {:?}", d.selected);
+    // The floor is measured by replaying with noise like the logs' own: a model that is right
+    // leaves that much and no more.
+    let (gap, floor) = (d.nominal.holdout_gap.load_pos_rms_m, d.noise_floor.load_pos_rms_m);
+    assert!((gap / floor - 1.0).abs() < 0.3, "gap {gap} m, floor {floor} m");
+    assert!(
+        (d.noise_floor.drone_position_sigma_m / NOISE_M - 1.0).abs() < 0.2,
+        "drone noise estimated at {} m",
+        d.noise_floor.drone_position_sigma_m
+    );
+}
