@@ -112,6 +112,14 @@ fn a_longer_cable_is_found_fitted_and_removed_on_a_held_out_shape() {
         "shrink {}",
         d.effects[0].holdout_shrink
     );
+    // The report's plots: the held-out residual over time and the ranked effects.
+    let dir = tempfile::tempdir().unwrap();
+    let drawn = slung_hil::diagnose::plots::draw_all(&d, dir.path()).expect("plots draw");
+    assert_eq!(drawn, ["residual_1.png", "effects.png"]);
+    for name in drawn {
+        let bytes = std::fs::read(dir.path().join(&name)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{name} is a PNG");
+    }
 }
 
 #[test]

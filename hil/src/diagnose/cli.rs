@@ -1,12 +1,12 @@
 //! `slung-hil diagnose` on the command line: progress on stderr, the JSON to a file or stdout,
-//! the markdown report into a directory.
+//! the markdown report and its plots into a directory.
 
 use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
 
-use super::{Inputs, diagnose, report};
+use super::{Inputs, diagnose, plots, report};
 
 pub fn run(inputs: &Inputs, json: Option<&Path>, report_dir: Option<&Path>) -> anyhow::Result<()> {
     let bar = indicatif::ProgressBar::new_spinner();
@@ -20,8 +20,14 @@ pub fn run(inputs: &Inputs, json: Option<&Path>, report_dir: Option<&Path>) -> a
     }
     if let Some(dir) = report_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("--report {}", dir.display()))?;
+        // A report without its plots (no font here) still says everything in its tables.
+        let drawn = plots::draw_all(&d, dir).unwrap_or_else(|e| {
+            eprintln!("warning: --report {}: {e:#}", dir.display());
+            Vec::new()
+        });
         let path = dir.join("report.md");
-        std::fs::write(&path, report::markdown(&d)).with_context(|| format!("writing {}", path.display()))?;
+        let text = report::markdown(&d) + &report::plots_section(&drawn);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     eprintln!(
         "held-out load position gap {:.3} m -> {:.3} m ({:.0} % shrink) with [{}]; noise floor {:.3} m",

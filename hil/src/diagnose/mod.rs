@@ -17,6 +17,7 @@ pub mod evaluate;
 pub mod fit;
 pub mod flight;
 pub mod model;
+pub mod plots;
 pub mod reference;
 pub mod report;
 pub mod smoothing;

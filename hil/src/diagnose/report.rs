@@ -41,6 +41,19 @@ impl PlotData {
     }
 }
 
+/// The report's plots section, linking the PNGs `plots::draw_all` wrote beside it.
+pub fn plots_section(files: &[String]) -> String {
+    let mut s = String::new();
+    if files.is_empty() {
+        return s;
+    }
+    let _ = writeln!(s, "\n## Plots\n");
+    for f in files {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    s
+}
+
 /// report.md.
 pub fn markdown(d: &Diagnosis) -> String {
     let mut s = String::new();
