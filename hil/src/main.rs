@@ -80,6 +80,14 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         repeat: usize,
     },
+    /// Time of the gap diagnosis on three 3-drone logs `fly` writes (about --log-s each), as JSON.
+    BenchDiagnose {
+        #[arg(long, default_value_t = 300.0)]
+        log_s: f64,
+        /// Keep the logs here (default: a temporary directory).
+        #[arg(long, value_name = "DIR")]
+        dir: Option<PathBuf>,
+    },
     /// Bridge a real Pixhawk to the firmware core.
     Bridge {
         #[arg(long, value_name = "URL")]
@@ -250,6 +258,24 @@ fn main() -> ExitCode {
                 }
             }
             return ExitCode::SUCCESS;
+        }
+        Command::BenchDiagnose { log_s, dir } => {
+            let result = (|| -> anyhow::Result<String> {
+                let temp = tempfile::tempdir()?;
+                let dir = dir.unwrap_or_else(|| temp.path().to_path_buf());
+                std::fs::create_dir_all(&dir)?;
+                Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(&dir, log_s)?)?)
+            })();
+            return match result {
+                Ok(json) => {
+                    println!("{json}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("slung-hil bench-diagnose: {e:#}");
+                    ExitCode::FAILURE
+                }
+            };
         }
         Command::Fly {
             scenario,

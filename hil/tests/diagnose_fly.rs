@@ -10,33 +10,9 @@ use slung_hil::diagnose::{Diagnosis, Inputs, diagnose};
 use slung_hil::fly::{FlyOptions, fly};
 use slung_proto::ulog::file::UlogFile;
 
-/// A mission in the full-order world; `trajectory`, `[world]` cable and `[effects]` filled in.
+/// A 20 s mission in the full-order world.
 fn scenario(trajectory: &str, cable: &str, effects: &str, noise_m: f64) -> String {
-    format!(
-        r#"
-[mission]
-drones = 3
-trajectory = "{trajectory}"
-radius_m = 2.0
-speed_m_s = 1.5
-duration_s = 20.0
-
-[world]
-cable = "{cable}"
-cable_length_m = 2.19
-cable_links = 15
-load_mass_kg = 1.62
-formation_radius_m = 1.0
-
-[effects]
-{effects}
-
-[sensors]
-position_noise_m = {noise_m}
-pixel_noise_px = 0.5
-mocap_noise_m = {noise_m}
-"#
-    )
+    slung_hil::diagnose::bench::scenario(trajectory, cable, effects, noise_m, 20.0)
 }
 
 /// Flies `text` with `seed` into `dir/name.ulg` (no truth) and returns the log's path.

@@ -29,7 +29,9 @@ fn from_unit(spec: &ParamSpec, u: f64) -> f64 {
 pub fn minimise(specs: &[ParamSpec], start: &[f64], mut cost: impl FnMut(&[f64]) -> f64) -> (Vec<f64>, f64) {
     let mut x = start.to_vec();
     let mut best = cost(&x);
-    for round in 0..COORDINATE_ROUNDS {
+    // A second round of coordinate descent only helps when there is another coordinate.
+    let rounds = if specs.len() > 1 { COORDINATE_ROUNDS } else { 1 };
+    for round in 0..rounds {
         for (j, spec) in specs.iter().enumerate() {
             let mut eval = |u: f64, x: &mut Vec<f64>| {
                 let saved = x[j];

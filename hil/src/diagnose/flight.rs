@@ -200,6 +200,55 @@ pub struct LoadFit {
     pub omega: Vector3<f64>,
 }
 
+/// One drone's spline between two samples, as a cubic in s = (t - t0) / h.
+#[derive(Debug, Clone, Copy)]
+struct DroneSegment {
+    t0: f64,
+    t1: f64,
+    h: f64,
+    c: [Vector3<f64>; 4],
+    q0: Quaternion<f64>,
+    q1: Quaternion<f64>,
+}
+
+impl DroneSegment {
+    fn at(&self, t: f64) -> DroneState {
+        let s = ((t - self.t0) / self.h).clamp(0.0, 1.0);
+        let [c0, c1, c2, c3] = &self.c;
+        let pos = c0 + (c1 + (c2 + c3 * s) * s) * s;
+        let vel = (c1 + (c2 * 2.0 + c3 * (3.0 * s)) * s) / self.h;
+        // Normalised linear blending: between samples 0.1 s apart the rotation is small enough
+        // that it matches slerp to well under a milliradian, without slerp's acos and sines.
+        let att = UnitQuaternion::new_normalize(self.q0.lerp(&self.q1, s));
+        DroneState { pos, vel, att }
+    }
+}
+
+/// The drones' splines where a model run last looked, so each step costs a polynomial rather than
+/// a search and a spline's set-up.
+pub struct DroneCursor<'a> {
+    flight: &'a Flight,
+    segments: Vec<Option<DroneSegment>>,
+}
+
+impl DroneCursor<'_> {
+    /// Drone i at time t, as [`Flight::drone_at`] gives it.
+    pub fn at(&mut self, i: usize, t: f64) -> DroneState {
+        let f = self.flight;
+        let last = f.t_s.len().saturating_sub(2);
+        let segment = match self.segments[i] {
+            // Inside the segment, or past either end of the flight where the ends are held.
+            Some(seg) if (seg.t0 <= t || seg.t0 <= f.t_s[0]) && (t < seg.t1 || seg.t1 >= f.t_s[last + 1]) => seg,
+            _ => {
+                let seg = f.drone_segment(i, f.segment(t));
+                self.segments[i] = Some(seg);
+                seg
+            }
+        };
+        segment.at(t)
+    }
+}
+
 /// One flight's measured motion.
 #[derive(Debug, Clone)]
 pub struct Flight {
@@ -410,9 +459,13 @@ impl Flight {
     /// Drone i at time t: a cubic Hermite spline through the samples (finite-difference tangents),
     /// so the cable ends move smoothly between 10 Hz mocap samples.
     pub fn drone_at(&self, i: usize, t: f64) -> DroneState {
+        self.drone_segment(i, self.segment(t)).at(t)
+    }
+
+    /// Drone i's spline between samples k and k + 1.
+    fn drone_segment(&self, i: usize, k: usize) -> DroneSegment {
         let p = &self.drone_pos[i];
         let ts = &self.t_s;
-        let k = self.segment(t);
         let tangent = |j: usize| {
             let a = j.saturating_sub(1);
             let b = (j + 1).min(ts.len() - 1);
@@ -423,20 +476,32 @@ impl Flight {
             }
         };
         let h = ts[k + 1] - ts[k];
-        let s = ((t - ts[k]) / h).clamp(0.0, 1.0);
         let (m0, m1) = (tangent(k) * h, tangent(k + 1) * h);
-        let (s2, s3) = (s * s, s * s * s);
-        let pos = p[k] * (2.0 * s3 - 3.0 * s2 + 1.0)
-            + m0 * (s3 - 2.0 * s2 + s)
-            + p[k + 1] * (-2.0 * s3 + 3.0 * s2)
-            + m1 * (s3 - s2);
-        let vel = (p[k] * (6.0 * s2 - 6.0 * s)
-            + m0 * (3.0 * s2 - 4.0 * s + 1.0)
-            + p[k + 1] * (-6.0 * s2 + 6.0 * s)
-            + m1 * (3.0 * s2 - 2.0 * s))
-            / h;
-        let att = self.drone_att[i][k].slerp(&self.drone_att[i][k + 1], s);
-        DroneState { pos, vel, att }
+        let (p0, p1) = (p[k], p[k + 1]);
+        let q0 = self.drone_att[i][k].into_inner();
+        let q1 = self.drone_att[i][k + 1].into_inner();
+        DroneSegment {
+            t0: ts[k],
+            t1: ts[k + 1],
+            h,
+            c: [
+                p0,
+                m0,
+                p1 * 3.0 - p0 * 3.0 - m0 * 2.0 - m1,
+                p0 * 2.0 - p1 * 2.0 + m0 + m1,
+            ],
+            q0,
+            // The shorter way round.
+            q1: if q0.coords.dot(&q1.coords) < 0.0 { -q1 } else { q1 },
+        }
+    }
+
+    /// A cursor over the drones' splines for times that mostly move forward (a model run).
+    pub fn drone_cursor(&self) -> DroneCursor<'_> {
+        DroneCursor {
+            flight: self,
+            segments: vec![None; self.drones()],
+        }
     }
 
     /// A flight whose samples are its tracks (a log with nothing finer than its time base), what
@@ -500,5 +565,34 @@ impl Flight {
         }
         noisy.derive();
         noisy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnose::model::{Params, tests::hovering_flight};
+
+    #[test]
+    fn the_cursor_gives_what_drone_at_gives_in_any_order_and_past_the_ends() {
+        let mut f = hovering_flight(2, 1.0, 3.0, &Params::musls_rig());
+        for (k, p) in f.drone_pos[1].iter_mut().enumerate() {
+            *p += Vector3::new((k as f64 * 0.7).sin(), 0.1 * k as f64, (k as f64).cos()) * 0.2;
+        }
+        for (k, q) in f.drone_att[1].iter_mut().enumerate() {
+            *q = UnitQuaternion::from_euler_angles(0.1 * k as f64, 0.0, 4.0 * k as f64);
+        }
+        let mut cursor = f.drone_cursor();
+        for t in [-1.0, 0.0, 0.05, 0.1, 0.123, 1.55, 0.7, 2.99, 3.0, 7.0, 0.31] {
+            for i in 0..2 {
+                let (a, b) = (cursor.at(i, t), f.drone_at(i, t));
+                assert!((a.pos - b.pos).norm() < 1e-12 && (a.vel - b.vel).norm() < 1e-12, "{t}");
+                assert!(a.att.angle_to(&b.att) < 1e-12, "{t}");
+            }
+        }
+        // Halfway between samples 4 rad of yaw apart the blend turns the shorter way, by -2.28 rad.
+        let mid = f.drone_at(1, 0.05);
+        let expected = UnitQuaternion::from_euler_angles(0.05, 0.0, (4.0 - 2.0 * std::f64::consts::PI) / 2.0);
+        assert!(mid.att.angle_to(&expected) < 0.05, "{:?}", mid.att.euler_angles());
     }
 }

@@ -10,6 +10,7 @@
 //!
 //! The tool reads only what a log holds; it never sees the parameters of whatever made the data.
 
+pub mod bench;
 pub mod breakdown;
 pub mod cli;
 pub mod effects;
@@ -206,10 +207,18 @@ fn fit_effect(
     holdout: &[Flight],
     replay: &Replay,
 ) -> Candidate {
+    // The identifiability probes and the fit share points (the start, the range's ends): each
+    // replay over the training flights is run once.
+    let seen = std::cell::RefCell::new(Vec::<(Vec<f64>, f64)>::new());
     let cost_of = |values: &[f64]| {
+        if let Some((_, c)) = seen.borrow().iter().find(|(v, _)| v == values) {
+            return *c;
+        }
         let mut m = base.clone();
         effect.apply(values, &mut m);
-        residuals(train, &m, replay).cost()
+        let c = residuals(train, &m, replay).cost();
+        seen.borrow_mut().push((values.to_vec(), c));
+        c
     };
     // An effect the replay cannot feel (the drones' motion is the input) has a flat cost.
     let lo: Vec<f64> = effect.params.iter().map(|s| s.min).collect();

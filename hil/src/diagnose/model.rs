@@ -228,6 +228,7 @@ pub fn predict(
     let mut tension_prev = vec![m_load * GRAVITY_M_S2 / n; attachments.len()];
     let dt = params.dt_s;
     let mut t = t0_s;
+    let mut drones = flight.drone_cursor();
     for &target in times {
         while t < target - 1e-9 {
             let h = dt.min(target - t);
@@ -236,7 +237,7 @@ pub fn predict(
             let mut torque = Vector3::zeros();
             for (i, r_body) in attachments.iter().enumerate() {
                 // Logged drone states lag the truth by the latency: the truth at t is logged at t + latency.
-                let drone = flight.drone_at(i, t + params.sensor_latency_s);
+                let drone = drones.at(i, t + params.sensor_latency_s);
                 let top = drone.pos + drone.att * offset;
                 let r_world = rot * r_body;
                 let bottom = state.pos + r_world;

@@ -1,0 +1,112 @@
+//! `slung-hil bench-diagnose`: the diagnosis's time on three 3-drone flights `fly` logs in the
+//! full-order world (15-link chains, noisy sensors, a cable 0.1 m longer than configured), all ten
+//! candidates fitted: two circles to fit on, a figure eight held out.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::{Inputs, diagnose};
+use crate::fly::{FlyOptions, fly};
+
+/// A 3-drone scenario in the full-order world: `trajectory` for `mission_s`, `cable`, `effects`
+/// (lines of `[effects]`), and the drones' and the load's position noise.
+pub fn scenario(trajectory: &str, cable: &str, effects: &str, noise_m: f64, mission_s: f64) -> String {
+    format!(
+        r#"
+[mission]
+drones = 3
+trajectory = "{trajectory}"
+radius_m = 2.0
+speed_m_s = 1.5
+duration_s = {mission_s}
+
+[world]
+cable = "{cable}"
+cable_length_m = 2.19
+cable_links = 15
+load_mass_kg = 1.62
+formation_radius_m = 1.0
+
+[effects]
+{effects}
+
+[sensors]
+position_noise_m = {noise_m}
+pixel_noise_px = 0.5
+mocap_noise_m = {noise_m}
+"#
+    )
+}
+
+/// Take-off, tensioning, lowering and landing around the mission, seconds.
+const FLIGHT_BESIDES_MISSION_S: f64 = 70.0;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchDiagnose {
+    pub logs: usize,
+    pub drones: usize,
+    pub log_s: Vec<f64>,
+    pub candidates: usize,
+    pub threads: usize,
+    pub fly_wall_s: f64,
+    pub diagnose_wall_s: f64,
+    /// Peak resident memory of the process (flights included), from /proc.
+    pub peak_rss_mb: Option<f64>,
+    pub selected: Vec<&'static str>,
+    pub holdout_shrink: f64,
+}
+
+/// Flies the three logs (of about `log_s` each) into `dir` and times their diagnosis.
+pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
+    let mission_s = (log_s - FLIGHT_BESIDES_MISSION_S).max(10.0);
+    let effect = "cable_length_error_m = 0.1";
+    let flights = [("circle", 1), ("circle", 2), ("figure8", 3)];
+    let started = Instant::now();
+    let mut logs = Vec::new();
+    let mut durations = Vec::new();
+    for (k, (trajectory, seed)) in flights.iter().enumerate() {
+        let path = dir.join(format!("bench_{}_{trajectory}.toml", k + 1));
+        std::fs::write(&path, scenario(trajectory, "chain", effect, 0.003, mission_s))
+            .with_context(|| format!("writing {}", path.display()))?;
+        let out = dir.join(format!("bench_{}_{trajectory}.ulg", k + 1));
+        let summary = fly(&FlyOptions {
+            scenario: path,
+            out: out.clone(),
+            seed: Some(*seed),
+            with_truth: false,
+        })?;
+        anyhow::ensure!(summary.completed, "benchmark flight {}: {:?}", k + 1, summary.failures);
+        durations.push(summary.duration_s);
+        logs.push(out);
+    }
+    let fly_wall_s = started.elapsed().as_secs_f64();
+    let inputs = Inputs {
+        train: logs[..2].to_vec(),
+        holdout: logs[2..].to_vec(),
+        reference_sim: Vec::new(),
+    };
+    let started = Instant::now();
+    let d = diagnose(&inputs, |_| {})?;
+    Ok(BenchDiagnose {
+        logs: logs.len(),
+        drones: 3,
+        log_s: durations,
+        candidates: d.effects.len(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        fly_wall_s,
+        diagnose_wall_s: started.elapsed().as_secs_f64(),
+        peak_rss_mb: peak_rss_mb(),
+        selected: d.selected,
+        holdout_shrink: d.final_.shrink,
+    })
+}
+
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
