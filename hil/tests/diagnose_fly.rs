@@ -112,6 +112,40 @@ fn a_latency_in_the_drones_states_is_found_fitted_and_removed() {
 }
 
 #[test]
+fn a_heavier_load_is_found_from_the_drones_force_balance() {
+    // Three taut cables fix the load's position whatever it weighs: only the drones' tilt and
+    // acceleration (the force their cables pull with) tell.
+    let d = diagnosed("load_mass", "load_mass_error_kg = 0.3", 7);
+    assert_eq!(d.effects[0].name, "load_mass_error", "top-ranked");
+    let extra = fitted(&d, "load_mass_error", "load_mass_error_kg");
+    assert!((extra - 0.3).abs() < 0.075, "fitted {extra} kg");
+    let before = d.nominal.holdout_gap.drone_force_rms_n.expect("a force channel");
+    let after = d.final_.holdout_gap.drone_force_rms_n.expect("a force channel");
+    let floor = d.noise_floor.drone_force_rms_n.expect("a force channel");
+    // The held-out force gap above the noise floor is what a model can remove: most of it goes.
+    let excess = |gap: f64| (gap * gap - floor * floor).max(0.0).sqrt();
+    assert!(
+        excess(after) < 0.4 * excess(before),
+        "{before} N -> {after} N, floor {floor} N"
+    );
+}
+
+#[test]
+fn rotor_drag_is_found_from_the_drones_force_balance() {
+    let per_rotor = 1.75e-4;
+    let d = diagnosed("rotor_drag", &format!("drone_drag_coeff = {per_rotor}"), 10);
+    assert_eq!(d.effects[0].name, "drone_drag", "top-ranked");
+    // The world's rotor drag grows with rotor speed: at hover (the drone and a third of the load)
+    // four rotors make this many newtons per m/s. The tool fits that without knowing the rotors.
+    let x500 = slung_host_sim::world::drone::DroneParams::x500();
+    let hover_thrust_n = (x500.mass_kg + 1.62 / 3.0) * 9.81 / 4.0;
+    let truth = 4.0 * (hover_thrust_n / x500.thrust_coeff).sqrt() * per_rotor;
+    let drag = fitted(&d, "drone_drag", "drone_drag_n_s_m");
+    assert!((drag / truth - 1.0).abs() < 0.25, "fitted {drag} N s/m, world {truth}");
+    assert_eq!(d.selected.first().copied(), Some("drone_drag"));
+}
+
+#[test]
 fn clean_flights_select_nothing_and_sit_on_the_measured_noise_floor() {
     let d = diagnosed("clean", "", 11);
     assert!(d.selected.is_empty(), "selected {:?}", d.selected);
@@ -119,6 +153,13 @@ fn clean_flights_select_nothing_and_sit_on_the_measured_noise_floor() {
     // leaves that much and no more.
     let (gap, floor) = (d.nominal.holdout_gap.load_pos_rms_m, d.noise_floor.load_pos_rms_m);
     assert!((gap / floor - 1.0).abs() < 0.3, "gap {gap} m, floor {floor} m");
+    let gap = d
+        .nominal
+        .holdout_gap
+        .drone_force_rms_n
+        .expect("the rig says the drones' mass");
+    let floor = d.noise_floor.drone_force_rms_n.expect("a force channel");
+    assert!((gap / floor - 1.0).abs() < 0.3, "force gap {gap} N, floor {floor} N");
     assert!(
         (d.noise_floor.drone_position_sigma_m / NOISE_M - 1.0).abs() < 0.2,
         "drone noise estimated at {} m",

@@ -218,7 +218,7 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
         .map(|(i, f)| f.with_noise(load_sigma[i], &drone_sigma[i], NOISE_SEED + i as u64))
         .collect();
     let shaken = residuals(&noisy, params, replay);
-    let (mut pos, mut att, mut n) = (0.0, 0.0, 0usize);
+    let (mut pos, mut att, mut force, mut n) = (0.0, 0.0, 0.0, 0usize);
     // The same windows start at the same samples: the targets are untouched.
     for (a, b) in clean.samples.iter().zip(&shaken.samples) {
         if (a.flight, a.sample) != (b.flight, b.sample) {
@@ -226,6 +226,8 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
         }
         pos += (a.pos_m - b.pos_m).norm_squared() + 3.0 * load_sigma[a.flight].powi(2);
         att += (a.att_rad - b.att_rad).norm_squared();
+        // Only squared force residuals are kept: the added noise adds its square on average.
+        force += b.drone_force_sq_n2 - a.drone_force_sq_n2;
         n += 1;
     }
     let n = n.max(1) as f64;
@@ -239,6 +241,7 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
     super::NoiseFloor {
         load_pos_rms_m: (pos / n).sqrt(),
         load_att_rms_deg: (att / n).sqrt().to_degrees(),
+        drone_force_rms_n: clean.has_force_channel.then(|| (force / n).max(0.0).sqrt()),
         position_sigma_m: mean(&load_sigma),
         drone_position_sigma_m: mean(&drone_sigma.concat()),
     }

@@ -59,7 +59,7 @@ pub const EFFECTS: [Effect; 10] = [
     },
     Effect {
         name: "drone_drag",
-        params: &[p("drone_drag_coeff", 0.0, 5e-4)],
+        params: &[p("drone_drag_n_s_m", 0.0, 2.0)],
         drone_side: true,
     },
     Effect {
@@ -103,7 +103,7 @@ impl Effect {
                 "cable_stiffness_n" => model.cable_stiffness_n = v,
                 "attachment_offset_m" => model.attachment_offset_m = v,
                 "load_drag_cd_area_m2" => model.load_drag_cd_area_m2 = v,
-                "drone_drag_coeff" => model.drone_drag_coeff = v,
+                "drone_drag_n_s_m" => model.drone_drag_n_s_m = v,
                 "wind_north_m_s" => model.wind_ned_m_s[0] = v,
                 "wind_east_m_s" => model.wind_ned_m_s[1] = v,
                 "sensor_latency_s" => model.sensor_latency_s = v,

@@ -4,8 +4,9 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use super::flight::Flight;
-use super::model::{LoadState, Params, attachment_points, predict, restart_state};
+use super::flight::{DroneCursor, Flight};
+use super::model::{Params, Prediction, attachment_points, predict, restart_state};
+use slung_firmware::estimator::GRAVITY_M_S2;
 
 /// How the replay restarts: every `window_s` from the logged state, scoring the samples inside.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,15 +35,21 @@ pub struct Residual {
     pub pos_m: Vector3<f64>,
     /// Measured-to-predicted rotation, load body frame (roll, pitch, yaw parts), radians.
     pub att_rad: Vector3<f64>,
+    /// Mean over the drones of the squared force residual, N^2 (zero without a force channel):
+    /// the force the cables must have exerted on each drone, from its measured motion and attitude,
+    /// against the model's, both in the plane across the drone's thrust.
+    pub drone_force_sq_n2: f64,
 }
 
 /// The gap of the contract: RMS load position and attitude error; drone positions are the
-/// replay's input here, so there is no drone gap (null).
+/// replay's input here, so there is no drone gap (null). The drones' force balance is, where
+/// their mass is known: RMS per drone of its force residual.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Gap {
     pub load_pos_rms_m: f64,
     pub load_att_rms_deg: f64,
     pub drone_pos_rms_m: Option<f64>,
+    pub drone_force_rms_n: Option<f64>,
 }
 
 /// All residuals of a set of flights under one parameter set.
@@ -51,32 +58,42 @@ pub struct Residuals {
     pub samples: Vec<Residual>,
     /// Window count per flight.
     pub windows: Vec<usize>,
+    /// Whether the drones' force balance was scored (their mass is known).
+    pub has_force_channel: bool,
 }
 
 /// Metres of position error an attitude error of one radian weighs as in the fit's cost: the
 /// load's size, so a tilt counts like the displacement of its edge.
 pub const ATT_WEIGHT_M_PER_RAD: f64 = 0.3;
+/// Metres a newton of drone force residual weighs as: a tenth of a newton (the force noise of
+/// millimetre-noisy drone tracks) like 5 mm of load position.
+pub const FORCE_WEIGHT_M_PER_N: f64 = 0.05;
+
+/// One sample's contribution to the fit's cost.
+fn sample_cost(r: &Residual) -> f64 {
+    r.pos_m.norm_squared()
+        + (ATT_WEIGHT_M_PER_RAD * r.att_rad.norm()).powi(2)
+        + FORCE_WEIGHT_M_PER_N.powi(2) * r.drone_force_sq_n2
+}
 
 impl Residuals {
     pub fn gap(&self) -> Gap {
         let n = self.samples.len().max(1) as f64;
         let pos = self.samples.iter().map(|r| r.pos_m.norm_squared()).sum::<f64>() / n;
         let att = self.samples.iter().map(|r| r.att_rad.norm_squared()).sum::<f64>() / n;
+        let force = self.samples.iter().map(|r| r.drone_force_sq_n2).sum::<f64>() / n;
         Gap {
             load_pos_rms_m: pos.sqrt(),
             load_att_rms_deg: att.sqrt().to_degrees(),
             drone_pos_rms_m: None,
+            drone_force_rms_n: self.has_force_channel.then(|| force.sqrt()),
         }
     }
 
-    /// The fit's cost: mean squared position error plus weighted attitude error.
+    /// The fit's cost: mean squared position error plus weighted attitude and force errors.
     pub fn cost(&self) -> f64 {
         let n = self.samples.len().max(1) as f64;
-        self.samples
-            .iter()
-            .map(|r| r.pos_m.norm_squared() + (ATT_WEIGHT_M_PER_RAD * r.att_rad.norm()).powi(2))
-            .sum::<f64>()
-            / n
+        self.samples.iter().map(sample_cost).sum::<f64>() / n
     }
 
     /// Mean cost of each window, in a fixed order (flight, window), for paired comparisons.
@@ -95,7 +112,7 @@ impl Residuals {
         let mut count = vec![0usize; total];
         for r in &self.samples {
             let i = offsets[r.flight] + r.window;
-            sum[i] += r.pos_m.norm_squared() + (ATT_WEIGHT_M_PER_RAD * r.att_rad.norm()).powi(2);
+            sum[i] += sample_cost(r);
             count[i] += 1;
         }
         sum.iter()
@@ -175,7 +192,11 @@ fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: u
             all
         })
     };
-    Residuals { samples, windows }
+    Residuals {
+        samples,
+        windows,
+        has_force_channel: params.drone_mass_kg > 0.0,
+    }
 }
 
 /// One restart window: which flight, its number there, its first sample.
@@ -190,7 +211,7 @@ struct Window {
 struct Scratch {
     times: Vec<f64>,
     indices: Vec<usize>,
-    out: Vec<LoadState>,
+    out: Prediction,
 }
 
 /// One restart window: the model from the logged state at its first sample for
@@ -220,16 +241,58 @@ fn window_residuals(
     }
     let start = restart_state(flight, params, attachments, k0);
     predict(flight, params, attachments, start, t0, times, out);
-    for (state, &k) in out.iter().zip(indices.iter()) {
+    let drones = flight.drones();
+    let mut cursor = flight.drone_cursor();
+    let mut previous_t = t0;
+    for (j, (state, &k)) in out.states.iter().zip(indices.iter()).enumerate() {
         let err = flight.load_att[k].inverse() * state.att;
+        let t = flight.t_s[k];
+        let drone_force_sq_n2 = if params.drone_mass_kg > 0.0 {
+            (0..drones)
+                .map(|i| {
+                    let modelled = out.drone_forces[j * drones + i];
+                    force_residual(&mut cursor, params, i, previous_t, t, &modelled).norm_squared()
+                })
+                .sum::<f64>()
+                / drones.max(1) as f64
+        } else {
+            0.0
+        };
+        previous_t = t;
         samples.push(Residual {
             flight: window.flight,
             sample: k,
             window: window.index,
             pos_m: state.pos - flight.load_pos[k],
             att_rad: err.scaled_axis(),
+            drone_force_sq_n2,
         });
     }
+}
+
+/// Drone i's force balance over (t0, t1]: m a = -f b3 + m g e3 + F_cable + F_drag, with the
+/// thrust f unknown, holds across the thrust axis b3. The measured side is the mean acceleration
+/// (the velocity change of the drone's spline) and the attitude at the interval's middle; the
+/// model's is the mean cable force `cable` plus rotor drag. Model minus measured.
+fn force_residual(
+    cursor: &mut DroneCursor<'_>,
+    params: &Params,
+    i: usize,
+    t0: f64,
+    t1: f64,
+    cable: &Vector3<f64>,
+) -> Vector3<f64> {
+    // Logged drone states lag the truth by the latency, as in the model.
+    let lag = params.sensor_latency_s;
+    let (a, b) = (cursor.at(i, t0 + lag), cursor.at(i, t1 + lag));
+    let mid = cursor.at(i, 0.5 * (t0 + t1) + lag);
+    let b3 = mid.att * Vector3::z();
+    let across = |v: Vector3<f64>| v - b3 * b3.dot(&v);
+    let acc = (b.vel - a.vel) / (t1 - t0).max(1e-6);
+    let measured = (acc - Vector3::z() * GRAVITY_M_S2) * params.drone_mass_kg;
+    let air = mid.vel - Vector3::from(params.wind_ned_m_s);
+    let modelled = cable - air * params.drone_drag_n_s_m;
+    across(modelled - measured)
 }
 
 #[cfg(test)]

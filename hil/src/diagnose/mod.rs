@@ -40,8 +40,10 @@ const T_CRITICAL: f64 = 2.0;
 /// ...and the position gap shrinks by more than this fraction of the noise floor...
 const MIN_GAIN_OF_NOISE_FLOOR: f64 = 0.1;
 /// ...and by more than a millimetre: below that no effect is worth a user's attention, and on
-/// noise-free data the floor alone would let any fit to round-off through.
+/// noise-free data the floor alone would let any fit to round-off through. (Or the drones' force
+/// residual shrinks by that fraction of its floor and by more than this.)
 const MIN_GAIN_M: f64 = 1e-3;
+const MIN_GAIN_N: f64 = 0.01;
 
 /// What the diagnosis was given.
 #[derive(Debug, Clone, Default)]
@@ -67,6 +69,10 @@ pub struct EffectReport {
     /// Fraction of the nominal held-out position gap removed.
     pub holdout_shrink: f64,
     pub holdout_shrink_att: f64,
+    /// The same for the drones' force residual, where it is scored.
+    pub holdout_shrink_force: Option<f64>,
+    /// The same for the fit's cost (all channels, weighted): what the effects are ranked by.
+    pub holdout_shrink_cost: f64,
     pub significant: bool,
     /// Paired t statistic of the per-window cost reduction on the held-out flights.
     pub t_stat: f64,
@@ -79,6 +85,7 @@ pub struct FinalReport {
     pub holdout_gap: Gap,
     pub shrink: f64,
     pub shrink_att: f64,
+    pub shrink_force: Option<f64>,
     pub params: serde_json::Map<String, serde_json::Value>,
 }
 
@@ -86,6 +93,8 @@ pub struct FinalReport {
 pub struct NoiseFloor {
     pub load_pos_rms_m: f64,
     pub load_att_rms_deg: f64,
+    /// Where the drones' force balance is scored.
+    pub drone_force_rms_n: Option<f64>,
     /// Per-axis position noise of the load's measurement the floor is built from (mean over the
     /// held-out flights).
     pub position_sigma_m: f64,
@@ -164,6 +173,10 @@ fn nominal_rig<'a>(flights: impl Iterator<Item = &'a Flight>) -> anyhow::Result<
 
 fn shrink(before: f64, after: f64) -> f64 {
     if before > 0.0 { 1.0 - after / before } else { 0.0 }
+}
+
+fn force_shrink(before: &Gap, after: &Gap) -> Option<f64> {
+    Some(shrink(before.drone_force_rms_n?, after.drone_force_rms_n?))
 }
 
 /// Paired t statistic of `before - after` over windows.
@@ -270,7 +283,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
     for round in 0..MAX_SELECTED {
         let mut best: Option<(Candidate, f64)> = None;
         let current_costs = current_holdout.window_costs();
-        let current_gap = current_holdout.gap().load_pos_rms_m;
+        let current_gap = current_holdout.gap();
         for effect in EFFECTS.iter().filter(|e| !selected.contains(&e.name)) {
             progress(&format!("round {}: fitting {}", round + 1, effect.name));
             let cand = fit_effect(effect, &current, &train, &holdout, &replay);
@@ -283,20 +296,34 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                     holdout_gap: gap,
                     holdout_shrink: shrink(gap0.load_pos_rms_m, gap.load_pos_rms_m),
                     holdout_shrink_att: shrink(gap0.load_att_rms_deg, gap.load_att_rms_deg),
+                    holdout_shrink_force: force_shrink(&gap0, &gap),
+                    holdout_shrink_cost: shrink(nominal_holdout.cost(), cand.holdout.cost()),
                     significant: false,
                     t_stat: t,
                     identifiable: cand.identifiable,
                     note: (!cand.identifiable).then_some(if effect.drone_side {
-                        "acts on the drones, whose measured motion is this replay's input"
+                        "acts on the drones only (their measured motion is this replay's input), and \
+                         their force balance needs their mass and, for a thrust scale, their thrust"
                     } else {
                         "the held-out cost does not depend on it on these flights"
                     }),
                 });
             }
-            let gain = current_gap - cand.holdout.gap().load_pos_rms_m;
+            let gap = cand.holdout.gap();
+            let gain = current_gap.load_pos_rms_m - gap.load_pos_rms_m;
+            let force_gain = match (
+                current_gap.drone_force_rms_n,
+                gap.drone_force_rms_n,
+                noise_floor.drone_force_rms_n,
+            ) {
+                (Some(before), Some(after), Some(floor)) => {
+                    before - after > MIN_GAIN_N.max(MIN_GAIN_OF_NOISE_FLOOR * floor)
+                }
+                _ => false,
+            };
             let significant = cand.identifiable
                 && t > T_CRITICAL
-                && gain > MIN_GAIN_M.max(MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m);
+                && (gain > MIN_GAIN_M.max(MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m) || force_gain);
             if round == 0
                 && let Some(r) = effects_report.last_mut()
             {
@@ -313,7 +340,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
         current = cand.model;
         current_holdout = cand.holdout;
     }
-    effects_report.sort_by(|a, b| b.holdout_shrink.total_cmp(&a.holdout_shrink));
+    effects_report.sort_by(|a, b| b.holdout_shrink_cost.total_cmp(&a.holdout_shrink_cost));
 
     let final_gap = current_holdout.gap();
     progress("breakdown and reference simulations");
@@ -339,6 +366,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
             holdout_gap: final_gap,
             shrink: shrink(gap0.load_pos_rms_m, final_gap.load_pos_rms_m),
             shrink_att: shrink(gap0.load_att_rms_deg, final_gap.load_att_rms_deg),
+            shrink_force: force_shrink(&gap0, &final_gap),
             params: final_values,
         },
         noise_floor,

@@ -49,9 +49,15 @@ pub struct Params {
     pub sensor_latency_s: f64,
     pub load_mass_error_kg: f64,
     pub cable_length_error_m: f64,
-    /// Drone-side effects: with the drones' measured motion as input they cannot change the load.
+    /// Each drone's mass, which turns its measured motion into the force its cable must have
+    /// exerted; zero where unknown (no force channel).
+    pub drone_mass_kg: f64,
+    /// Drone-side effects: they do not reach the load (the drones' motion is the input), only the
+    /// force balance of the drones. The thrust's magnitude is not logged, so a thrust scale is
+    /// invisible even there.
     pub thrust_scale: f64,
-    pub drone_drag_coeff: f64,
+    /// Rotor drag: a force against the drone's air velocity in its rotor plane, N per m/s.
+    pub drone_drag_n_s_m: f64,
 }
 
 impl Params {
@@ -74,8 +80,9 @@ impl Params {
             sensor_latency_s: 0.0,
             load_mass_error_kg: 0.0,
             cable_length_error_m: 0.0,
+            drone_mass_kg: 0.0,
             thrust_scale: 1.0,
-            drone_drag_coeff: 0.0,
+            drone_drag_n_s_m: 0.0,
         }
     }
 
@@ -95,6 +102,7 @@ impl Params {
             // FRD: the attachments sit above the centre at negative z.
             load_attach_height_m: -f64::from(f.load_attach_z_m),
             attachment_offset_m: f64::from(f.drone_attach_z_m),
+            drone_mass_kg: f64::from(f.drone_mass_kg),
             ..Self::musls_rig()
         }
     }
@@ -193,8 +201,17 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
     state
 }
 
+/// What a model run predicts at each of its times.
+#[derive(Debug, Clone, Default)]
+pub struct Prediction {
+    pub states: Vec<LoadState>,
+    /// Per time, drone after drone: the mean force the cable exerted on that drone since the
+    /// previous time.
+    pub drone_forces: Vec<Vector3<f64>>,
+}
+
 /// Integrates the load from `state` at `t0_s` to each time in `times` (ascending), writing the
-/// predicted states into `out`.
+/// predictions into `out`.
 pub fn predict(
     flight: &Flight,
     params: &Params,
@@ -202,9 +219,11 @@ pub fn predict(
     mut state: LoadState,
     t0_s: f64,
     times: &[f64],
-    out: &mut Vec<LoadState>,
+    out: &mut Prediction,
 ) {
-    out.clear();
+    let Prediction { states, drone_forces } = out;
+    states.clear();
+    drone_forces.clear();
     let m_load = params.mass_kg();
     let n = attachments.len() as f64;
     // Half of each cable's mass rides on the load end (reduced-order cable mass).
@@ -229,6 +248,10 @@ pub fn predict(
     let dt = params.dt_s;
     let mut t = t0_s;
     let mut drones = flight.drone_cursor();
+    // What the cables do to each drone, integrated over the interval up to each target time.
+    let mut impulse = vec![Vector3::zeros(); attachments.len()];
+    let mut interval_start = t0_s;
+    let drone_share_of_cable_weight = Vector3::new(0.0, 0.0, 0.5 * cable_mass * GRAVITY_M_S2);
     for &target in times {
         while t < target - 1e-9 {
             let h = dt.min(target - t);
@@ -265,6 +288,7 @@ pub fn predict(
                 };
                 tension_prev[i] = tension;
                 let f = u * tension;
+                impulse[i] += (drone_share_of_cable_weight - f) * h;
                 force += f;
                 torque += r_body.cross(&(rot.inverse() * f));
             }
@@ -289,7 +313,13 @@ pub fn predict(
             state.att *= UnitQuaternion::from_scaled_axis(state.omega * h);
             t += h;
         }
-        out.push(state);
+        states.push(state);
+        let span = target - interval_start;
+        for j in &mut impulse {
+            drone_forces.push(if span > 0.0 { *j / span } else { Vector3::zeros() });
+            *j = Vector3::zeros();
+        }
+        interval_start = target;
     }
 }
 
@@ -340,7 +370,7 @@ pub(crate) mod tests {
         let p = Params::musls_rig();
         let flight = hovering_flight(3, 1.0, 5.0, &p);
         let att = attachment_points(&flight, &p);
-        let mut out = Vec::new();
+        let mut out = Prediction::default();
         predict(
             &flight,
             &p,
@@ -351,7 +381,7 @@ pub(crate) mod tests {
             &mut out,
         );
         // The static stretch under m g / 3 per cable (well under 0.1 mm) is the only departure.
-        for s in &out {
+        for s in &out.states {
             assert!((s.pos - flight.load_pos[0]).norm() < 1e-3, "{:?}", s.pos);
             assert!(s.att.angle() < 1e-3);
         }
@@ -366,9 +396,10 @@ pub(crate) mod tests {
         let flight = hovering_flight(1, 0.0, 20.0, &p);
         let att = attachment_points(&flight, &p);
         let times: Vec<f64> = (1..=20_000).map(|k| k as f64 * 1e-3).collect();
-        let mut out = Vec::new();
+        let mut out = Prediction::default();
         let start = at_rest(flight.load_pos[0] + Vector3::new(0.05, 0.0, 0.0));
         predict(&flight, &p, &att, start, 0.0, &times, &mut out);
+        let out = &out.states;
         let crossings: Vec<f64> = (1..out.len())
             .filter(|&k| out[k - 1].pos.x > 0.0 && out[k].pos.x <= 0.0)
             .map(|k| times[k])
@@ -390,7 +421,7 @@ pub(crate) mod tests {
         let mut longer = p.clone();
         longer.cable_length_error_m = 0.05;
         longer.cable_damping_ratio = 1.0;
-        let mut out = Vec::new();
+        let mut out = Prediction::default();
         predict(
             &flight,
             &longer,
@@ -402,7 +433,7 @@ pub(crate) mod tests {
         );
         let h0 = (p.cable_length_m.powi(2) - 0.81).sqrt();
         let h1 = ((p.cable_length_m + 0.05).powi(2) - 0.81).sqrt();
-        let drop = out[0].pos.z - flight.load_pos[0].z;
+        let drop = out.states[0].pos.z - flight.load_pos[0].z;
         assert!(
             (drop - (h1 - h0)).abs() < 2e-3,
             "dropped {drop} m, geometry says {}",

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::flight::Flight;
-use super::model::{Params, attachment_points, predict, restart_state};
+use super::model::{Params, Prediction, attachment_points, predict, restart_state};
 
 /// The stage compared: the one every musls log holds.
 const STAGE: &str = "LINEAR_SHM";
@@ -50,10 +50,11 @@ fn relative_at(flight: &Flight, first: usize, last: usize, dt: f64) -> Option<Ve
 fn open_loop_rms(real: &Flight, params: &Params, first: usize, last: usize) -> f64 {
     let idx: Vec<usize> = (first + 1..=last).filter(|&k| real.load_valid[k]).collect();
     let times: Vec<f64> = idx.iter().map(|&k| real.t_s[k]).collect();
-    let mut out = Vec::new();
+    let mut out = Prediction::default();
     let attachments = attachment_points(real, params);
     let start = restart_state(real, params, &attachments, first);
     predict(real, params, &attachments, start, real.t_s[first], &times, &mut out);
+    let out = &out.states;
     let sum: f64 = out
         .iter()
         .zip(&idx)

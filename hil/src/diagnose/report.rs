@@ -69,27 +69,35 @@ pub fn markdown(d: &Diagnosis) -> String {
     let _ = writeln!(s, "## Gap\n");
     let _ = writeln!(
         s,
-        "| model | held-out load position RMS (m) | held-out load attitude RMS (deg) |"
+        "| model | held-out load position RMS (m) | held-out load attitude RMS (deg) | held-out drone force RMS (N) |"
     );
-    let _ = writeln!(s, "|---|---|---|");
-    let _ = writeln!(s, "| nominal | {:.3} | {:.2} |", g.load_pos_rms_m, g.load_att_rms_deg);
+    let _ = writeln!(s, "|---|---|---|---|");
+    let force = |f: Option<f64>| f.map_or_else(|| "-".to_string(), |v| format!("{v:.3}"));
     let f = &d.final_.holdout_gap;
-    let _ = writeln!(
-        s,
-        "| with {} | {:.3} | {:.2} |",
-        if d.selected.is_empty() {
-            "nothing selected".to_string()
-        } else {
-            d.selected.join(" + ")
-        },
-        f.load_pos_rms_m,
-        f.load_att_rms_deg
-    );
-    let _ = writeln!(
-        s,
-        "| noise floor | {:.3} | {:.2} |\n",
-        d.noise_floor.load_pos_rms_m, d.noise_floor.load_att_rms_deg
-    );
+    let selected = if d.selected.is_empty() {
+        "nothing selected".to_string()
+    } else {
+        format!("with {}", d.selected.join(" + "))
+    };
+    let floor = &d.noise_floor;
+    for (name, pos, att, drone_force) in [
+        (
+            "nominal".to_string(),
+            g.load_pos_rms_m,
+            g.load_att_rms_deg,
+            g.drone_force_rms_n,
+        ),
+        (selected, f.load_pos_rms_m, f.load_att_rms_deg, f.drone_force_rms_n),
+        (
+            "noise floor".to_string(),
+            floor.load_pos_rms_m,
+            floor.load_att_rms_deg,
+            floor.drone_force_rms_n,
+        ),
+    ] {
+        let _ = writeln!(s, "| {name} | {pos:.3} | {att:.2} | {} |", force(drone_force));
+    }
+    let _ = writeln!(s);
     let _ = writeln!(
         s,
         "Held-out shrink: {:.0} % of the position gap, {:.0} % of the attitude gap.\n",
@@ -131,9 +139,9 @@ pub fn markdown(d: &Diagnosis) -> String {
     let _ = writeln!(s, "\n## Which effect (each alone, fitted on the training flights)\n");
     let _ = writeln!(
         s,
-        "| rank | effect | parameters | held-out position RMS (m) | shrink | t | significant |"
+        "| rank | effect | parameters | held-out position RMS (m) | shrink | force shrink | cost shrink | t | significant |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for (i, e) in d.effects.iter().enumerate() {
         let params = match &e.params {
             Some(p) => p
@@ -145,12 +153,15 @@ pub fn markdown(d: &Diagnosis) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.3} | {:.0} % | {:.1} | {} |",
+            "| {} | {} | {} | {:.3} | {:.0} % | {} | {:.0} % | {:.1} | {} |",
             i + 1,
             e.name,
             params,
             e.holdout_gap.load_pos_rms_m,
             100.0 * e.holdout_shrink,
+            e.holdout_shrink_force
+                .map_or_else(|| "-".to_string(), |v| format!("{:.0} %", 100.0 * v)),
+            100.0 * e.holdout_shrink_cost,
             e.t_stat,
             if e.significant { "yes" } else { "no" }
         );
