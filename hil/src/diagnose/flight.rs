@@ -144,6 +144,10 @@ impl Track {
         if let Some(fit) = local_quadratic(&self.t_s, |k| self.position(k), t_s, half_width_s) {
             return fit.value;
         }
+        if self.pos.len() < 2 {
+            // A log this short is refused by its caller; nothing here may fail first.
+            return self.pos.first().copied().unwrap_or_else(Vector3::zeros);
+        }
         let k = self
             .t_s
             .partition_point(|&x| x <= t_s)
