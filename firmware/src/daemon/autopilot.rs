@@ -190,22 +190,62 @@ impl Framer {
     }
 }
 
-/// The autopilot's clock as last seen in its timestamped telemetry, carried forward by a local
-/// clock (microseconds, any origin): stamps for messages that have no time of their own, and the
-/// age of camera captures. The local clock is the daemon's in flight, a log's in replay.
+/// The autopilot's clock, carried forward by a local clock (microseconds, any origin): stamps for
+/// messages that have no time of their own, and the age of camera captures. The local clock is the
+/// daemon's in flight, a log's in replay.
+///
+/// PX4 stamps its estimates with their sample time, and a stream sends them up to one period
+/// later, so each message's stamp is late by a varying delay. The clock keeps the offset of the
+/// least-delayed stamp (a minimum-delay filter, as NTP keeps), lets it slip back slowly so crystal
+/// drift is followed, and starts again when the autopilot's clock jumps back (a reboot).
 #[derive(Debug, Default, Clone, Copy)]
-pub struct AutopilotClock(Option<(u64, u64)>);
+pub struct AutopilotClock(Option<ClockOffset>);
+
+/// Autopilot time minus local time, as it stood at a local time.
+#[derive(Debug, Clone, Copy)]
+struct ClockOffset {
+    offset_us: i64,
+    at_local_us: u64,
+}
+
+/// How fast the kept offset slips back: 100 ppm, above any crystal's drift.
+const CLOCK_SLIP_PER_US: f64 = 1e-4;
+/// A stamp this far behind the kept offset means the autopilot's clock restarted.
+const CLOCK_JUMP_US: i64 = 1_000_000;
+
+impl ClockOffset {
+    fn at(&self, local_us: u64) -> i64 {
+        let elapsed = local_us.saturating_sub(self.at_local_us) as f64;
+        self.offset_us - (elapsed * CLOCK_SLIP_PER_US) as i64
+    }
+}
 
 impl AutopilotClock {
     pub fn saw(&mut self, autopilot_us: u64, local_us: u64) {
-        if autopilot_us != 0 {
-            self.0 = Some((autopilot_us, local_us));
+        if autopilot_us == 0 {
+            return;
         }
+        let seen = autopilot_us as i64 - local_us as i64;
+        let offset_us = match self.0 {
+            Some(kept) => {
+                let kept = kept.at(local_us);
+                if seen > kept || seen < kept - CLOCK_JUMP_US {
+                    seen
+                } else {
+                    kept
+                }
+            }
+            None => seen,
+        };
+        self.0 = Some(ClockOffset {
+            offset_us,
+            at_local_us: local_us,
+        });
     }
 
     /// The autopilot's time at `local_us`, if any timestamped message has arrived yet.
     pub fn now_us(&self, local_us: u64) -> Option<u64> {
-        self.0.map(|(t, at)| t + local_us.saturating_sub(at))
+        self.0.map(|o| (local_us as i64 + o.at(local_us)).max(0) as u64)
     }
 
     /// Stamps a camera observation published at `local_us`: `timestamp` becomes the autopilot's
@@ -345,6 +385,34 @@ fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_clock_keeps_the_least_delayed_stamp_follows_drift_and_restarts_after_a_reboot() {
+        let mut clock = AutopilotClock::default();
+        assert_eq!(clock.now_us(5), None);
+        // Autopilot time = local time + 1 s; each stamp arrives 0 to 19 ms late.
+        for k in 0..100u64 {
+            let local = 2_000_000 + k * 20_000;
+            let delay = (k * 7_919) % 20_000;
+            clock.saw(local + 1_000_000 - delay, local);
+        }
+        let local = 4_000_000;
+        let error = clock.now_us(local).unwrap() as i64 - (local as i64 + 1_000_000);
+        // The least-delayed stamps (a few microseconds late) win; the slip adds well under 1 ms.
+        assert!((-1_000..=0).contains(&error), "{error} us");
+        // The autopilot's crystal runs 50 ppm fast: followed within the slip's tolerance.
+        let mut autopilot = 5_000_000.0f64;
+        for k in 0..5_000u64 {
+            let local = 4_000_000 + k * 20_000;
+            autopilot += 20_000.0 * (1.0 + 50e-6);
+            clock.saw(autopilot as u64, local);
+        }
+        let error = clock.now_us(4_000_000 + 4_999 * 20_000).unwrap() as i64 - autopilot as i64;
+        assert!(error.abs() < 100, "{error} us after 100 s of drift");
+        // A reboot: the autopilot's clock starts again near zero.
+        clock.saw(10_000, 104_000_000);
+        assert_eq!(clock.now_us(104_000_000), Some(10_000));
+    }
 
     #[test]
     fn setpoints_go_out_only_after_a_control_mode_and_are_masked_by_it() {
