@@ -261,9 +261,17 @@ fn main() -> ExitCode {
         }
         Command::BenchDiagnose { log_s, dir } => {
             let result = (|| -> anyhow::Result<String> {
-                let temp = tempfile::tempdir()?;
-                let dir = dir.unwrap_or_else(|| temp.path().to_path_buf());
-                std::fs::create_dir_all(&dir)?;
+                use anyhow::Context;
+                // Without --dir the logs go into a temporary directory, removed when done.
+                let temp;
+                let dir = match dir {
+                    Some(dir) => dir,
+                    None => {
+                        temp = tempfile::tempdir()?;
+                        temp.path().to_path_buf()
+                    }
+                };
+                std::fs::create_dir_all(&dir).with_context(|| format!("--dir {}", dir.display()))?;
                 Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(&dir, log_s)?)?)
             })();
             return match result {

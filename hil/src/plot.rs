@@ -13,6 +13,7 @@ use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use slung_firmware::Phase;
 
 pub const FONT: &str = "sans-serif";
 
@@ -72,6 +73,22 @@ pub fn palette(k: usize) -> RGBColor {
         RGBColor(127, 127, 127),
     ];
     C[k % C.len()]
+}
+
+/// Each flight phase's colour, the same in every plot.
+pub fn phase_color(p: Phase) -> RGBColor {
+    match p {
+        Phase::Setup => RGBColor(200, 200, 200),
+        Phase::Arming => RGBColor(255, 221, 87),
+        Phase::TakeoffPreTension => RGBColor(255, 170, 60),
+        Phase::Tensioning => RGBColor(240, 120, 40),
+        Phase::Hover => RGBColor(90, 170, 230),
+        Phase::Mission => RGBColor(40, 160, 80),
+        Phase::Lowering => RGBColor(150, 110, 200),
+        Phase::Landing => RGBColor(120, 120, 120),
+        Phase::Hold => RGBColor(220, 40, 40),
+        Phase::Kill => RGBColor(0, 0, 0),
+    }
 }
 
 pub fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {

@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use slung_firmware::estimator::GRAVITY_M_S2;
 use slung_hil::diagnose::evaluate::{Replay, residuals};
 use slung_hil::diagnose::flight::Flight;
 use slung_hil::diagnose::{Diagnosis, Inputs, diagnose};
@@ -52,14 +53,27 @@ fn diagnosed(name: &str, effects: &str, seed: u64) -> Diagnosis {
 /// Drone and load position noise: a motion-capture lab's (the drones' estimates fuse it).
 const NOISE_M: f64 = 0.003;
 
-fn fitted(d: &Diagnosis, effect: &str, param: &str) -> f64 {
-    let report = d
-        .effects
-        .iter()
-        .find(|e| e.name == effect)
-        .expect("every candidate is reported");
-    let params = report.params.as_ref().expect("identifiable");
-    params[param].as_f64().expect("a number")
+/// Checks that `effect` is ranked first with `param` fitted within 25 % of `truth` (issue 9's
+/// bar); returns the fitted value.
+fn assert_found(d: &Diagnosis, effect: &str, param: &str, truth: f64) -> f64 {
+    assert_eq!(d.effects[0].name, effect, "top-ranked");
+    let params = d.effects[0].params.as_ref().expect("identifiable");
+    let value = params[param].as_f64().expect("a number");
+    assert!(
+        (value / truth - 1.0).abs() < 0.25,
+        "{param} fitted {value}, truth {truth}"
+    );
+    value
+}
+
+/// Checks that the top-ranked effect removes at least 60 % of the held-out load position gap.
+fn assert_position_shrink(d: &Diagnosis) {
+    let shrink = d.effects[0].holdout_shrink;
+    assert!(
+        shrink >= 0.6,
+        "{} shrinks the held-out gap by {shrink}",
+        d.effects[0].name
+    );
 }
 
 #[test]
@@ -79,15 +93,9 @@ fn the_nominal_model_replays_a_taut_noise_free_world_exactly() {
 #[test]
 fn a_longer_cable_is_found_fitted_and_removed_on_a_held_out_shape() {
     let d = diagnosed("length", "cable_length_error_m = 0.1", 1);
-    assert_eq!(d.effects[0].name, "cable_length_error", "top-ranked");
+    assert_found(&d, "cable_length_error", "cable_length_error_m", 0.1);
     assert_eq!(d.selected.first().copied(), Some("cable_length_error"));
-    let length = fitted(&d, "cable_length_error", "cable_length_error_m");
-    assert!((length - 0.1).abs() < 0.025, "fitted {length} m");
-    assert!(
-        d.effects[0].holdout_shrink >= 0.6,
-        "shrink {}",
-        d.effects[0].holdout_shrink
-    );
+    assert_position_shrink(&d);
     // The report's plots: the held-out residual over time and the ranked effects.
     let dir = tempfile::tempdir().unwrap();
     let drawn = slung_hil::diagnose::plots::draw_all(&d, dir.path()).expect("plots draw");
@@ -101,14 +109,8 @@ fn a_longer_cable_is_found_fitted_and_removed_on_a_held_out_shape() {
 #[test]
 fn a_latency_in_the_drones_states_is_found_fitted_and_removed() {
     let d = diagnosed("latency", "sensor_latency_s = 0.05", 4);
-    assert_eq!(d.effects[0].name, "sensor_latency", "top-ranked");
-    let latency = fitted(&d, "sensor_latency", "sensor_latency_s");
-    assert!((latency - 0.05).abs() < 0.0125, "fitted {latency} s");
-    assert!(
-        d.effects[0].holdout_shrink >= 0.6,
-        "shrink {}",
-        d.effects[0].holdout_shrink
-    );
+    assert_found(&d, "sensor_latency", "sensor_latency_s", 0.05);
+    assert_position_shrink(&d);
 }
 
 #[test]
@@ -116,9 +118,7 @@ fn a_heavier_load_is_found_from_the_drones_force_balance() {
     // Three taut cables fix the load's position whatever it weighs: only the drones' tilt and
     // acceleration (the force their cables pull with) tell.
     let d = diagnosed("load_mass", "load_mass_error_kg = 0.3", 7);
-    assert_eq!(d.effects[0].name, "load_mass_error", "top-ranked");
-    let extra = fitted(&d, "load_mass_error", "load_mass_error_kg");
-    assert!((extra - 0.3).abs() < 0.075, "fitted {extra} kg");
+    assert_found(&d, "load_mass_error", "load_mass_error_kg", 0.3);
     let before = d.nominal.holdout_gap.drone_force_rms_n.expect("a force channel");
     let after = d.final_.holdout_gap.drone_force_rms_n.expect("a force channel");
     let floor = d.noise_floor.drone_force_rms_n.expect("a force channel");
@@ -134,14 +134,12 @@ fn a_heavier_load_is_found_from_the_drones_force_balance() {
 fn rotor_drag_is_found_from_the_drones_force_balance() {
     let per_rotor = 1.75e-4;
     let d = diagnosed("rotor_drag", &format!("drone_drag_coeff = {per_rotor}"), 10);
-    assert_eq!(d.effects[0].name, "drone_drag", "top-ranked");
     // The world's rotor drag grows with rotor speed: at hover (the drone and a third of the load)
     // four rotors make this many newtons per m/s. The tool fits that without knowing the rotors.
     let x500 = slung_host_sim::world::drone::DroneParams::x500();
-    let hover_thrust_n = (x500.mass_kg + 1.62 / 3.0) * 9.81 / 4.0;
+    let hover_thrust_n = (x500.mass_kg + 1.62 / 3.0) * GRAVITY_M_S2 / 4.0;
     let truth = 4.0 * (hover_thrust_n / x500.thrust_coeff).sqrt() * per_rotor;
-    let drag = fitted(&d, "drone_drag", "drone_drag_n_s_m");
-    assert!((drag / truth - 1.0).abs() < 0.25, "fitted {drag} N s/m, world {truth}");
+    assert_found(&d, "drone_drag", "drone_drag_n_s_m", truth);
     assert_eq!(d.selected.first().copied(), Some("drone_drag"));
 }
 

@@ -396,10 +396,12 @@ mod tests {
             let delay = (k * 7_919) % 20_000;
             clock.saw(local + 1_000_000 - delay, local);
         }
+        // The latest stamp is 15 ms late: taking it as "now" would put the clock 15 ms behind.
+        clock.saw(4_000_000 + 1_000_000 - 15_000, 4_000_000);
         let local = 4_000_000;
         let error = clock.now_us(local).unwrap() as i64 - (local as i64 + 1_000_000);
-        // The least-delayed stamps (a few microseconds late) win; the slip adds well under 1 ms.
-        assert!((-1_000..=0).contains(&error), "{error} us");
+        // The least-delayed stamps (a few microseconds late) win; the slip adds a fraction of 1 ms.
+        assert!((-500..=0).contains(&error), "{error} us");
         // The autopilot's crystal runs 50 ppm fast: followed within the slip's tolerance.
         let mut autopilot = 5_000_000.0f64;
         for k in 0..5_000u64 {

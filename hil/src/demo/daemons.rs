@@ -173,8 +173,13 @@ fn clock_ticks_per_s() -> f64 {
 
 /// VmRSS of a process, kB.
 fn proc_rss_kb(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    parse_status_kb(&status, "VmRSS:")
+    proc_status_kb(&pid.to_string(), "VmRSS:")
+}
+
+/// A kB field of /proc/`process`/status (`process` a pid, or "self").
+pub(crate) fn proc_status_kb(process: &str, key: &str) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{process}/status")).ok()?;
+    parse_status_kb(&status, key)
 }
 
 fn parse_status_kb(status: &str, key: &str) -> Option<u64> {

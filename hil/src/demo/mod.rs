@@ -284,7 +284,7 @@ async fn ground_station(
         if t_s >= next_mocap_s {
             next_mocap_s = t_s + MOCAP_PERIOD_S;
             if let Some((_, truth)) = rec.truth.last() {
-                bus.publish_on(MOCAP_SOURCE, MOCAP_TOPIC, &mocap(&truth.load))
+                bus.publish_on(MOCAP_SOURCE, MOCAP_TOPIC, &body_mocap(&truth.load, 0))
                     .await
                     .context("publishing the load's motion-capture pose")?;
             }
@@ -403,14 +403,14 @@ fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &Rea
     }
 }
 
-/// The load's true pose as a motion-capture system reports it (noise-free here).
-fn mocap(load: &slung_host_sim::px4::truth::BodyTruth) -> VehicleOdometry {
+/// A body's true pose as a motion-capture system reports it (noise-free), stamped `timestamp_us`.
+pub(crate) fn body_mocap(body: &slung_host_sim::px4::truth::BodyTruth, timestamp_us: u64) -> VehicleOdometry {
     let f = |v: [f64; 3]| v.map(|x| x as f32);
     mocap_odometry(
-        0,
-        f(load.position_ned_m),
-        load.q_wxyz.map(|x| x as f32),
-        f(load.velocity_ned_m_s),
+        timestamp_us,
+        f(body.position_ned_m),
+        body.q_wxyz.map(|x| x as f32),
+        f(body.velocity_ned_m_s),
     )
 }
 

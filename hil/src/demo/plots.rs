@@ -7,25 +7,10 @@ use anyhow::{Context, bail};
 use plotters::prelude::*;
 
 use super::Flight;
-use crate::plot::{Chart, FONT, canvas, chart, err, finish, font_ready, palette, range};
+use crate::plot::{Chart, FONT, canvas, chart, err, finish, font_ready, palette, phase_color, range};
 use slung_firmware::Phase;
 
 const SIZE: (u32, u32) = (1000, 700);
-
-fn phase_color(p: Phase) -> RGBColor {
-    match p {
-        Phase::Setup => RGBColor(200, 200, 200),
-        Phase::Arming => RGBColor(255, 221, 87),
-        Phase::TakeoffPreTension => RGBColor(255, 170, 60),
-        Phase::Tensioning => RGBColor(240, 120, 40),
-        Phase::Hover => RGBColor(90, 170, 230),
-        Phase::Mission => RGBColor(40, 160, 80),
-        Phase::Lowering => RGBColor(150, 110, 200),
-        Phase::Landing => RGBColor(120, 120, 120),
-        Phase::Hold => RGBColor(220, 40, 40),
-        Phase::Kill => RGBColor(0, 0, 0),
-    }
-}
 
 /// One plot, drawn into the file at the path given.
 type DrawFn<'a> = dyn Fn(&Path) -> anyhow::Result<()> + 'a;

@@ -105,8 +105,5 @@ pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
 }
 
 fn peak_rss_mb() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
+    Some(crate::demo::daemons::proc_status_kb("self", "VmHWM:")? as f64 / 1024.0)
 }

@@ -195,7 +195,7 @@ fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: u
     Residuals {
         samples,
         windows,
-        has_force_channel: params.drone_mass_kg > 0.0,
+        has_force_channel: params.has_force_channel(),
     }
 }
 
@@ -247,7 +247,7 @@ fn window_residuals(
     for (j, (state, &k)) in out.states.iter().zip(indices.iter()).enumerate() {
         let err = flight.load_att[k].inverse() * state.att;
         let t = flight.t_s[k];
-        let drone_force_sq_n2 = if params.drone_mass_kg > 0.0 {
+        let drone_force_sq_n2 = if params.has_force_channel() {
             (0..drones)
                 .map(|i| {
                     let modelled = out.drone_forces[j * drones + i];
@@ -302,7 +302,10 @@ mod tests {
 
     #[test]
     fn residuals_do_not_depend_on_the_thread_count() {
-        let p = Params::musls_rig();
+        let p = Params {
+            drone_mass_kg: 2.0,
+            ..Params::musls_rig()
+        };
         let mut flights = vec![hovering_flight(3, 1.0, 12.0, &p), hovering_flight(3, 1.2, 9.0, &p)];
         // Off its equilibrium, so the windows differ from one another.
         for (k, pos) in flights[1].load_pos.iter_mut().enumerate() {
@@ -312,14 +315,76 @@ mod tests {
         let replay = Replay::default();
         let one = residuals_on(&flights, &p, &replay, 1);
         assert!(one.windows.iter().all(|&w| w >= 3), "{:?}", one.windows);
+        assert!(
+            one.samples.iter().any(|r| r.drone_force_sq_n2 > 0.0),
+            "the force channel is scored"
+        );
         for threads in [2, 3, 64] {
             let many = residuals_on(&flights, &p, &replay, threads);
             assert_eq!(many.windows, one.windows);
             assert_eq!(many.samples.len(), one.samples.len());
             let same = many.samples.iter().zip(&one.samples).all(|(a, b)| {
-                (a.flight, a.window, a.sample, a.pos_m, a.att_rad) == (b.flight, b.window, b.sample, b.pos_m, b.att_rad)
+                (a.flight, a.window, a.sample, a.pos_m, a.att_rad, a.drone_force_sq_n2)
+                    == (b.flight, b.window, b.sample, b.pos_m, b.att_rad, b.drone_force_sq_n2)
             });
             assert!(same, "{threads} threads");
+        }
+    }
+
+    /// Hovering drones held still, tilted as their force balance needs (`tilted`) or level.
+    fn hover_with_drone_tilt(p: &Params, tilted: bool) -> (Flight, Vec<Vector3<f64>>) {
+        let mut flight = hovering_flight(3, 1.0, 10.0, p);
+        let attachments = attachment_points(&flight, p);
+        // Each cable's static tension from geometry; the force on the drone pulls down its cable.
+        let forces: Vec<Vector3<f64>> = (0..3)
+            .map(|i| {
+                let u = (flight.drone_pos[i][0] - flight.load_pos[0] - attachments[i]).normalize();
+                let tension = p.load_mass_kg * GRAVITY_M_S2 / (3.0 * -u.z);
+                -u * tension
+            })
+            .collect();
+        if tilted {
+            for (i, f) in forces.iter().enumerate() {
+                // f b3 = m g e3 + F_cable at rest: the thrust axis balances both.
+                let b3 = (Vector3::z() * (p.drone_mass_kg * GRAVITY_M_S2) + f).normalize();
+                let att = nalgebra::UnitQuaternion::rotation_between(&Vector3::z(), &b3).expect("not opposite");
+                flight.drone_att[i].fill(att);
+            }
+        }
+        (flight, forces)
+    }
+
+    #[test]
+    fn a_drone_at_rest_balances_its_cable_across_its_thrust_axis() {
+        let p = Params {
+            drone_mass_kg: 2.0,
+            ..Params::musls_rig()
+        };
+        let replay = Replay::default();
+        let settled = |flight: &Flight, r: &Residual| {
+            let starts = window_starts(flight, &replay);
+            flight.t_s[r.sample] - flight.t_s[starts[r.window]] > 0.5
+        };
+        // Tilted as the cable's pull needs: nothing left once the cable's stretch has settled.
+        let (flight, _) = hover_with_drone_tilt(&p, true);
+        let res = residuals_on(std::slice::from_ref(&flight), &p, &replay, 1);
+        let worst = res
+            .samples
+            .iter()
+            .filter(|r| settled(&flight, r))
+            .map(|r| r.drone_force_sq_n2.sqrt())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.02, "{worst} N left on a balanced drone");
+        // Level: the cable's whole horizontal pull is unexplained.
+        let (flight, forces) = hover_with_drone_tilt(&p, false);
+        let horizontal = forces[0].xy().norm();
+        let res = residuals_on(std::slice::from_ref(&flight), &p, &replay, 1);
+        for r in res.samples.iter().filter(|r| settled(&flight, r)) {
+            let n = r.drone_force_sq_n2.sqrt();
+            assert!(
+                (n / horizontal - 1.0).abs() < 0.01,
+                "{n} N, the cable pulls {horizontal} N across"
+            );
         }
     }
 }

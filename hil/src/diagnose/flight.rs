@@ -87,19 +87,7 @@ impl<T: Copy> Series<T> {
 
     /// `blend(a, b, s)` between the samples around `t_us`; held at the ends.
     fn at(&self, t_us: u64, blend: impl Fn(&T, &T, f64) -> T) -> T {
-        let k = self.t_us.partition_point(|&t| t <= t_us);
-        if k == 0 {
-            return self.values[0];
-        }
-        if k == self.t_us.len() {
-            return self.values[k - 1];
-        }
-        let (t0, t1) = (self.t_us[k - 1], self.t_us[k]);
-        blend(
-            &self.values[k - 1],
-            &self.values[k],
-            (t_us - t0) as f64 / (t1 - t0) as f64,
-        )
+        interpolate(&self.t_s, &self.values, t_us as f64 * 1e-6, blend)
     }
 }
 
@@ -112,6 +100,20 @@ fn attitudes(d: &Dataset) -> anyhow::Result<Series<UnitQuaternion<f64>>> {
         let q = Quaternion::new(w, x, y, z);
         (q.norm() > 1e-6).then(|| UnitQuaternion::from_quaternion(q))
     })
+}
+
+/// `blend(a, b, s)` between the samples (at ascending `times`, at least one) around `t`; held at
+/// the ends.
+fn interpolate<T: Copy>(times: &[f64], values: &[T], t: f64, blend: impl Fn(&T, &T, f64) -> T) -> T {
+    let k = times.partition_point(|&x| x <= t);
+    if k == 0 {
+        return values[0];
+    }
+    if k == times.len() {
+        return values[k - 1];
+    }
+    let (t0, t1) = (times[k - 1], times[k]);
+    blend(&values[k - 1], &values[k], (t - t0) / (t1 - t0))
 }
 
 fn lerp(a: &Vector3<f64>, b: &Vector3<f64>, s: f64) -> Vector3<f64> {
@@ -134,6 +136,16 @@ pub struct Track {
 }
 
 impl Track {
+    /// Positions only, every sample valid (a drone's track).
+    fn positions(t_s: Vec<f64>, pos: Vec<Vector3<f64>>) -> Self {
+        Track {
+            valid: vec![true; pos.len()],
+            t_s,
+            pos,
+            att: Vec::new(),
+        }
+    }
+
     fn position(&self, k: usize) -> Option<Vector3<f64>> {
         self.valid[k].then(|| self.pos[k])
     }
@@ -144,21 +156,11 @@ impl Track {
         if let Some(fit) = local_quadratic(&self.t_s, |k| self.position(k), t_s, half_width_s) {
             return fit.value;
         }
-        if self.pos.len() < 2 {
+        if self.pos.is_empty() {
             // A log this short is refused by its caller; nothing here may fail first.
-            return self.pos.first().copied().unwrap_or_else(Vector3::zeros);
+            return Vector3::zeros();
         }
-        let k = self
-            .t_s
-            .partition_point(|&x| x <= t_s)
-            .clamp(1, self.t_s.len().max(2) - 1);
-        let (t0, t1) = (self.t_s[k - 1], self.t_s[k]);
-        let s = if t1 > t0 {
-            ((t_s - t0) / (t1 - t0)).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        self.pos[k - 1].lerp(&self.pos[k], s)
+        interpolate(&self.t_s, &self.pos, t_s, lerp)
     }
 
     /// Position, velocity and body angular velocity at `t_s`, fitted over `LOAD_RATE_HALF_WIDTH_S`
@@ -410,12 +412,7 @@ impl Flight {
             },
             drone_tracks: drones
                 .iter()
-                .map(|(p, _)| Track {
-                    t_s: p.t_s.clone(),
-                    pos: p.values.clone(),
-                    att: Vec::new(),
-                    valid: vec![true; p.values.len()],
-                })
+                .map(|(p, _)| Track::positions(p.t_s.clone(), p.values.clone()))
                 .collect(),
         };
         let mut t_us = start_us;
@@ -520,12 +517,7 @@ impl Flight {
         self.drone_tracks = self
             .drone_pos
             .iter()
-            .map(|pos| Track {
-                t_s: self.t_s.clone(),
-                pos: pos.clone(),
-                att: Vec::new(),
-                valid: vec![true; pos.len()],
-            })
+            .map(|pos| Track::positions(self.t_s.clone(), pos.clone()))
             .collect();
         self.derive();
         self

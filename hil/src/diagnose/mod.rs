@@ -175,6 +175,12 @@ fn shrink(before: f64, after: f64) -> f64 {
     if before > 0.0 { 1.0 - after / before } else { 0.0 }
 }
 
+/// Whether a channel's gap falls from `before` to `after` by more than a fraction of its noise
+/// floor and more than `minimum`.
+fn gains(before: f64, after: f64, floor: f64, minimum: f64) -> bool {
+    before - after > minimum.max(MIN_GAIN_OF_NOISE_FLOOR * floor)
+}
+
 fn force_shrink(before: &Gap, after: &Gap) -> Option<f64> {
     Some(shrink(before.drone_force_rms_n?, after.drone_force_rms_n?))
 }
@@ -310,20 +316,21 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                 });
             }
             let gap = cand.holdout.gap();
-            let gain = current_gap.load_pos_rms_m - gap.load_pos_rms_m;
+            let position_gain = gains(
+                current_gap.load_pos_rms_m,
+                gap.load_pos_rms_m,
+                noise_floor.load_pos_rms_m,
+                MIN_GAIN_M,
+            );
             let force_gain = match (
                 current_gap.drone_force_rms_n,
                 gap.drone_force_rms_n,
                 noise_floor.drone_force_rms_n,
             ) {
-                (Some(before), Some(after), Some(floor)) => {
-                    before - after > MIN_GAIN_N.max(MIN_GAIN_OF_NOISE_FLOOR * floor)
-                }
+                (Some(before), Some(after), Some(floor)) => gains(before, after, floor, MIN_GAIN_N),
                 _ => false,
             };
-            let significant = cand.identifiable
-                && t > T_CRITICAL
-                && (gain > MIN_GAIN_M.max(MIN_GAIN_OF_NOISE_FLOOR * noise_floor.load_pos_rms_m) || force_gain);
+            let significant = cand.identifiable && t > T_CRITICAL && (position_gain || force_gain);
             if round == 0
                 && let Some(r) = effects_report.last_mut()
             {

@@ -107,6 +107,11 @@ impl Params {
         }
     }
 
+    /// Whether the drones' force balance can be scored: their mass is known.
+    pub fn has_force_channel(&self) -> bool {
+        self.drone_mass_kg > 0.0
+    }
+
     fn mass_kg(&self) -> f64 {
         (self.load_mass_kg + self.load_mass_error_kg).max(0.05)
     }

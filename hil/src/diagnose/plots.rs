@@ -9,7 +9,8 @@ use plotters::prelude::*;
 
 use super::Diagnosis;
 use super::report::FlightSeries;
-use crate::plot::{FONT, canvas, chart, err, finish, font_ready, palette, range};
+use crate::plot::{FONT, canvas, chart, err, finish, font_ready, palette, phase_color, range};
+use slung_firmware::Phase;
 
 const SIZE: (u32, u32) = (1100, 500);
 
@@ -33,7 +34,8 @@ pub fn draw_all(d: &Diagnosis, out: &Path) -> anyhow::Result<Vec<String>> {
     Ok(names)
 }
 
-/// The phases of a flight in the order they first appear, each with a colour of its own.
+/// The phases of a flight in the order they first appear, each with a colour of its own: a
+/// flight phase's own (as in the demo's plots), another stage's from the palette.
 fn phase_colours(phases: &[&'static str]) -> Vec<(&'static str, RGBColor)> {
     let mut seen: Vec<&'static str> = Vec::new();
     for p in phases {
@@ -41,7 +43,10 @@ fn phase_colours(phases: &[&'static str]) -> Vec<(&'static str, RGBColor)> {
             seen.push(p);
         }
     }
-    seen.into_iter().enumerate().map(|(k, p)| (p, palette(k + 2))).collect()
+    seen.into_iter()
+        .enumerate()
+        .map(|(k, p)| (p, Phase::from_name(p).map_or_else(|| palette(k + 2), phase_color)))
+        .collect()
 }
 
 fn residual(s: &FlightSeries, selected: &[&str], path: &Path) -> anyhow::Result<()> {
@@ -180,9 +185,10 @@ mod tests {
 
     #[test]
     fn phases_get_one_colour_each_in_order_of_appearance() {
-        let c = phase_colours(&["Hover", "Mission", "Hover", "Lowering"]);
+        let c = phase_colours(&["Hover", "Mission", "Hover", "CIRCLE", "LINEAR"]);
         let names: Vec<&str> = c.iter().map(|(p, _)| *p).collect();
-        assert_eq!(names, ["Hover", "Mission", "Lowering"]);
-        assert!(c[0].1 != c[1].1 && c[1].1 != c[2].1);
+        assert_eq!(names, ["Hover", "Mission", "CIRCLE", "LINEAR"]);
+        assert_eq!(c[1].1, phase_color(Phase::Mission), "as the demo's plots colour it");
+        assert!(c[0].1 != c[1].1 && c[2].1 != c[3].1);
     }
 }

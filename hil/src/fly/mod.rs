@@ -39,9 +39,9 @@ use slung_proto::msg::{
 use slung_proto::ulog::InfoValue;
 
 use crate::demo::gcs::{DroneView, Operator};
-use crate::demo::mocap_odometry;
 use crate::demo::record::{MISSION_ORDER, Recorder};
 use crate::demo::setup::{Endpoints, Plan, daemon_toml};
+use crate::demo::{body_mocap, mocap_odometry};
 use node::Node;
 
 /// The info key holding drone 1's daemon configuration (not `slungd_config`: the log is not one
@@ -324,14 +324,7 @@ impl Flight {
     fn truth(&mut self, now_us: u64) -> anyhow::Result<()> {
         let truth = Truth::of(&self.fleet);
         if self.with_truth {
-            let f = |v: [f64; 3]| v.map(|x| x as f32);
-            let load = &truth.load;
-            let load = mocap_odometry(
-                now_us,
-                f(load.position_ned_m),
-                load.q_wxyz.map(|x| x as f32),
-                f(load.velocity_ned_m_s),
-            );
+            let load = body_mocap(&truth.load, now_us);
             let on = |log: &mut FlightLog<Vec<u8>>, topic: &'static str, m: &AnyMessage, multi_id: u8| {
                 log.log_any_on(topic, m, multi_id)
                     .map_err(|e| anyhow::anyhow!("logging {topic}: {e}"))

@@ -185,12 +185,13 @@ impl Node {
         }
         self.log(log, &AnyMessage::CoreStep(CoreStep { timestamp: now_us }))?;
         let inputs = std::mem::take(&mut self.inputs);
+        // The step's outputs borrow the core: the log instance is read before.
+        let instance = self.instance();
         let out = self.core.step(now_us, &inputs);
         self.steps += 1;
         // The daemon's bounds: no busy loop, and never more than 100 ms asleep.
         self.wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
         let mut sent = Sent::default();
-        let instance = self.drone_id - 1;
         for message in out.messages() {
             log_to(log, &message, instance)?;
             match self.framer.output(&message) {
