@@ -155,8 +155,18 @@ impl<'a> FormatDef<'a> {
         Ok(def)
     }
 
+    /// A definition whose fields `fields` already passed [`FormatDef::parse`].
+    pub(crate) fn checked(name: &'a str, fields: &'a str) -> Self {
+        Self { name, fields }
+    }
+
+    /// The text of the fields (`type field;...`), as defined.
+    pub fn fields_text(&self) -> &'a str {
+        self.fields
+    }
+
     /// The fields in order. Every item is `Ok` after a successful [`FormatDef::parse`].
-    pub fn fields(&self) -> impl Iterator<Item = Result<FieldDef<'a>, FormatError>> + 'a {
+    pub fn fields(self) -> impl Iterator<Item = Result<FieldDef<'a>, FormatError>> + 'a {
         self.fields.split(';').filter(|f| !f.is_empty()).map(parse_field)
     }
 }

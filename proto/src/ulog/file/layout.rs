@@ -94,14 +94,14 @@ impl Layout {
         let format = formats
             .get(type_name)
             .ok_or_else(|| LayoutError::UnknownType(type_name.into()))?;
-        for field in &format.fields {
-            let base = BaseType::from_name(&field.type_name);
+        for field in format.fields() {
+            let base = field.base_type();
             let count = usize::from(field.array_len.max(1));
             for i in 0..count {
                 // Arrays of empty nested types add no bytes but could take forever.
                 *budget = budget.checked_sub(1).ok_or(LayoutError::TooLarge)?;
                 let len_before = prefix.len();
-                prefix.push_str(&field.name);
+                prefix.push_str(field.name);
                 if field.array_len > 0 {
                     prefix.push('[');
                     prefix.push_str(itoa(i, &mut [0u8; 8]));
@@ -121,7 +121,7 @@ impl Layout {
                     }
                     None => {
                         prefix.push('.');
-                        self.flatten(&field.type_name, prefix, formats, depth + 1, budget)?;
+                        self.flatten(field.type_name, prefix, formats, depth + 1, budget)?;
                     }
                 }
                 prefix.truncate(len_before);

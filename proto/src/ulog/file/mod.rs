@@ -19,28 +19,18 @@ pub use column::Column;
 pub use error::{Problem, UlogFileError};
 pub use layout::{Field, Layout};
 
-use super::format::FormatDef;
+use super::format::{FieldDef, FormatDef};
 use super::stream::{Parsed, StreamParser};
 use super::{FlagBits, InfoValue, UlogError, UlogMessage};
 
-/// A format definition, owned.
+/// A format definition, owned: its name and the text of its fields, which were checked when the
+/// definition was read. Kept as text (two strings, not two per field) because a log defines
+/// hundreds of formats and reading them was a sixth of reading a small log.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Format {
     /// Format name.
     pub name: String,
-    /// Its fields as defined (before flattening).
-    pub fields: Vec<FormatField>,
-}
-
-/// One field of a [`Format`].
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct FormatField {
-    /// Basic type or nested format name, without array suffix.
-    pub type_name: String,
-    /// Array length, 0 for a scalar.
-    pub array_len: u16,
-    /// Field name.
-    pub name: String,
+    fields: String,
 }
 
 impl Format {
@@ -48,16 +38,13 @@ impl Format {
     pub fn from_def(def: &FormatDef<'_>) -> Self {
         Self {
             name: def.name.into(),
-            fields: def
-                .fields()
-                .flatten()
-                .map(|f| FormatField {
-                    type_name: f.type_name.into(),
-                    array_len: f.array_len,
-                    name: f.name.into(),
-                })
-                .collect(),
+            fields: def.fields_text().into(),
         }
+    }
+
+    /// Its fields as defined (before flattening), in order.
+    pub fn fields(&self) -> impl Iterator<Item = FieldDef<'_>> {
+        FormatDef::checked(&self.name, &self.fields).fields().flatten()
     }
 }
 
