@@ -13,6 +13,7 @@
 //! camera (or with more drones than the estimator handles) only the quasi-static formation
 //! centre is published (source = SOURCE_QUASI_STATIC).
 
+use heapless::Deque;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use slung_proto::AnyMessage;
 use slung_proto::msg::{LoadPoseEstimate as ProtoEstimate, MarkerObservation as ProtoObservation, PeerStatus};
@@ -38,14 +39,18 @@ const ACC_FILTER_S: f64 = 0.1;
 /// Poses older than this are not used.
 const POSE_STALE_US: u64 = 1_000_000;
 
-/// One drone's last known motion, on this daemon's clock.
-#[derive(Clone, Copy, Debug, Default)]
+/// Attitude samples kept per drone: a marker is placed with the attitude its drone had at the
+/// capture, up to 16 samples back (0.3 s of 50 Hz telemetry, 1.6 s of 10 Hz peer status).
+const ATTITUDE_HISTORY: usize = 16;
+
+/// One drone's last known motion and its recent attitudes, on this daemon's clock.
+#[derive(Clone, Debug, Default)]
 struct Track {
     t_us: u64,
     pos_ned_m: Vector3<f64>,
     vel_ned_m_s: Vector3<f64>,
     acc_ned_m_s2: Vector3<f64>,
-    q_ned_frd: Option<UnitQuaternion<f64>>,
+    attitudes: Deque<(u64, UnitQuaternion<f64>), ATTITUDE_HISTORY>,
     known: bool,
 }
 
@@ -62,9 +67,50 @@ impl Track {
         self.known = true;
     }
 
+    /// A new attitude sample; one at the same time as the newest replaces it, an older one is
+    /// dropped (samples stay in time order).
+    fn observe_attitude(&mut self, t_us: u64, q: UnitQuaternion<f64>) {
+        match self.attitudes.back() {
+            Some(&(t, _)) if t > t_us => return,
+            Some(&(t, _)) if t == t_us => {
+                self.attitudes.pop_back();
+            }
+            _ => {}
+        }
+        if self.attitudes.is_full() {
+            self.attitudes.pop_front();
+        }
+        // Room was made above, so this cannot fail.
+        let _ = self.attitudes.push_back((t_us, q));
+    }
+
+    /// The attitude at `t_us`, blended between the samples around it. A yawing formation turns
+    /// 4 degrees in a camera's 0.1 s latency, so the latest attitude would misplace the marker by
+    /// that much. Past the newest sample it is carried on at the rate of the last two; before
+    /// the oldest it is the oldest.
+    fn attitude_at(&self, t_us: u64) -> Option<UnitQuaternion<f64>> {
+        let mut newer = *self.attitudes.back()?;
+        let mut older_samples = self.attitudes.iter().rev().skip(1);
+        if t_us >= newer.0 {
+            let Some(&(t_old, q_old)) = older_samples.next() else {
+                return Some(newer.1);
+            };
+            let rate = (q_old.inverse() * newer.1).scaled_axis() / (newer.0 - t_old) as f64;
+            let ahead_us = (t_us - newer.0).min(POSE_STALE_US) as f64;
+            return Some(newer.1 * UnitQuaternion::from_scaled_axis(rate * ahead_us));
+        }
+        for &(t, q) in older_samples {
+            if t <= t_us {
+                return Some(blend(&q, &newer.1, (t_us - t) as f64 / (newer.0 - t) as f64));
+            }
+            newer = (t, q);
+        }
+        Some(newer.1)
+    }
+
     /// Position recent and attitude known: a marker seen from this drone can be placed.
     fn fresh(&self, now_us: u64) -> bool {
-        self.known && self.q_ned_frd.is_some() && now_us.saturating_sub(self.t_us) <= POSE_STALE_US
+        self.known && !self.attitudes.is_empty() && now_us.saturating_sub(self.t_us) <= POSE_STALE_US
     }
 
     fn position_at(&self, t_us: u64) -> Vector3<f64> {
@@ -72,12 +118,13 @@ impl Track {
         self.pos_ned_m + self.vel_ned_m_s * dt_s
     }
 
-    /// The pose at `t_us`, carried by the velocity from the last sample; none before the
-    /// attitude is known (an assumed one would misplace every marker this drone sees).
+    /// The pose at `t_us`: the position carried by the velocity from the last sample, the
+    /// attitude from the recent ones; none before the attitude is known (an assumed one would
+    /// misplace every marker this drone sees).
     fn pose_at(&self, t_us: u64) -> Option<DronePose> {
         Some(DronePose {
             pos_ned_m: self.position_at(t_us),
-            q_ned_frd: self.q_ned_frd?,
+            q_ned_frd: self.attitude_at(t_us)?,
         })
     }
 }
@@ -94,6 +141,17 @@ pub struct Estimation {
 
 fn v3(a: [f32; 3]) -> Vector3<f64> {
     Vector3::new(f64::from(a[0]), f64::from(a[1]), f64::from(a[2]))
+}
+
+/// The attitude `f` of the way from `a` to `b` (normalised lerp, the short way round: a
+/// quaternion and its negative are the same attitude).
+fn blend(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, f: f64) -> UnitQuaternion<f64> {
+    let b = if a.coords.dot(&b.coords) < 0.0 {
+        -b.into_inner()
+    } else {
+        b.into_inner()
+    };
+    UnitQuaternion::from_quaternion(a.into_inner().lerp(&b, f))
 }
 
 fn quat(q: [f32; 4]) -> Option<UnitQuaternion<f64>> {
@@ -115,7 +173,7 @@ impl Estimation {
             origin_ned_m: v3(core.mission.local_origin_ned_m),
             estimator,
             has_camera: camera.is_some(),
-            tracks: [Track::default(); crate::config::MAX_DRONES],
+            tracks: core::array::from_fn(|_| Track::default()),
         }
     }
 
@@ -137,8 +195,8 @@ impl Estimation {
     pub fn take(&mut self, now_us: u64, message: &AnyMessage) -> Result<(), EstimatorError> {
         match message {
             AnyMessage::VehicleLocalPosition(p) => self.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]),
-            AnyMessage::VehicleAttitude(a) => self.own_attitude(a.q),
-            AnyMessage::VehicleOdometry(o) => self.own_attitude(o.q),
+            AnyMessage::VehicleAttitude(a) => self.own_attitude(now_us, a.q),
+            AnyMessage::VehicleOdometry(o) => self.own_attitude(now_us, o.q),
             AnyMessage::PeerStatus(s) => self.peer(now_us, s),
             AnyMessage::MarkerObservation(o) => {
                 return self.marker(now_us, o, o.timestamp.saturating_sub(o.timestamp_sample));
@@ -149,9 +207,9 @@ impl Estimation {
     }
 
     /// This drone's attitude.
-    fn own_attitude(&mut self, q: [f32; 4]) {
+    fn own_attitude(&mut self, now_us: u64, q: [f32; 4]) {
         if let (Some(i), Some(q)) = (self.index(self.drone_id), quat(q)) {
-            self.tracks[i].q_ned_frd = Some(q);
+            self.tracks[i].observe_attitude(now_us, q);
         }
     }
 
@@ -181,7 +239,7 @@ impl Estimation {
         }
         self.tracks[i].observe(now_us, pos, vel);
         if let Some(q) = quat(status.q) {
-            self.tracks[i].q_ned_frd = Some(q);
+            self.tracks[i].observe_attitude(now_us, q);
         }
         self.feed_pose(i, now_us);
     }
@@ -503,7 +561,7 @@ mod tests {
             });
             estimation.take(k * 20_000, &message).unwrap();
         }
-        let own = estimation.tracks[0];
+        let own = estimation.tracks[0].clone();
         // 2 s is 20 filter time constants: the lag has died out.
         assert!(
             (own.acc_ned_m_s2 - acc).norm() < 1e-3 * acc.norm(),
@@ -513,11 +571,46 @@ mod tests {
         assert!(own.fresh(2_000_000 + POSE_STALE_US));
         assert!(!own.fresh(2_000_001 + POSE_STALE_US));
         let mut unknown_attitude = own;
-        unknown_attitude.q_ned_frd = None;
+        unknown_attitude.attitudes.clear();
         assert!(
             !unknown_attitude.fresh(2_000_000),
             "no attitude, no pose to place a marker with"
         );
+    }
+
+    #[test]
+    fn a_marker_is_placed_with_the_attitude_its_drone_had_at_the_capture() {
+        // Yawing at 0.75 rad/s (the thesis circle), attitude at 50 Hz, one sample sign-flipped.
+        let rate = 0.75e-6;
+        let yaw = |t_us: u64| UnitQuaternion::from_euler_angles(0.0, 0.0, rate * t_us as f64);
+        let mut track = Track::default();
+        for k in 0..40u64 {
+            let q = yaw(k * 20_000);
+            let q = if k == 30 {
+                UnitQuaternion::new_unchecked(-q.into_inner())
+            } else {
+                q
+            };
+            track.observe_attitude(k * 20_000, q);
+        }
+        let newest_us = 39 * 20_000;
+        assert_eq!(track.attitudes.len(), ATTITUDE_HISTORY);
+        // 0.1 s before the newest sample, between two samples: 4.3 degrees from the newest.
+        let capture_us = newest_us - 100_000 - 7_000;
+        let error = |t_us| track.attitude_at(t_us).unwrap().angle_to(&yaw(t_us)).to_degrees();
+        assert!(error(capture_us) < 0.01, "{}", error(capture_us));
+        assert!(yaw(newest_us).angle_to(&yaw(capture_us)).to_degrees() > 4.0);
+        // Across the flipped sample and past the newest: carried on at the rate.
+        assert!(error(30 * 20_000 - 5_000) < 0.01 && error(30 * 20_000 + 5_000) < 0.01);
+        assert!(error(newest_us + 30_000) < 0.01, "{}", error(newest_us + 30_000));
+        // Older than what is kept: the oldest kept.
+        let oldest = track.attitudes.front().unwrap().1;
+        assert_eq!(track.attitude_at(0), Some(oldest));
+        // Time order is kept: an older sample is dropped, one at the newest time replaces it.
+        track.observe_attitude(newest_us - 1, UnitQuaternion::identity());
+        assert_eq!(track.attitude_at(newest_us), Some(yaw(newest_us)));
+        track.observe_attitude(newest_us, UnitQuaternion::identity());
+        assert_eq!(track.attitude_at(newest_us), Some(UnitQuaternion::identity()));
     }
 
     #[test]

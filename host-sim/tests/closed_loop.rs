@@ -257,7 +257,6 @@ fn turn_formation(model: CableModel, carry: bool) -> (f64, f64) {
     let (radius_m, omega, ramp_s, t_turn) = (2.0, 1.5 / 2.0, 2.0, 1.0);
     let t_end = t_turn + std::f64::consts::TAU / omega + ramp_s;
     let start = world.load().pos_ned_m;
-    let pulls: Vec<V3> = (0..3).map(|i| world.formation_cable_pull_n(i)).collect();
     let (mut worst, mut t): (f64, f64) = (0.0, 0.0);
     while t < t_end + 3.0 {
         t += 0.01;
@@ -279,10 +278,9 @@ fn turn_formation(model: CableModel, carry: bool) -> (f64, f64) {
                 0.0,
             );
         }
-        let turn = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, th);
-        for (i, pull) in pulls.iter().enumerate() {
+        for i in 0..3 {
             let mut sp = drone_setpoint(&world, i, &r);
-            let ff = -(turn * pull - pull) / world.drone(i).mass_kg;
+            let ff = world.formation_pull_feedforward_m_s2(i, th);
             for (a, f) in sp.acceleration.iter_mut().zip(ff.iter()) {
                 *a += *f as f32;
             }

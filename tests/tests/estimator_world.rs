@@ -165,11 +165,10 @@ fn reference(t: f64, z: f64) -> Reference {
             r * (-th.sin() * thd * thd + th.cos() * thdd),
             0.0,
         ),
-        // The formation keeps its heading: in the world the load's yaw does not follow a yawing
-        // formation (it lags by radians and then spins), which no camera could keep in view.
-        yaw: 0.0,
-        yaw_rate: 0.0,
-        yaw_acc: 0.0,
+        // The load turns with the circle (DESIGN.md §2: load yaw = yaw0 + th), as in the thesis.
+        yaw: th,
+        yaw_rate: thd,
+        yaw_acc: thdd,
     }
 }
 
@@ -282,13 +281,15 @@ impl DroneTrack {
         self.last = Some(odo);
     }
 
-    /// The drone's pose at `t_us` (after its latest odometry), extrapolated by its velocity.
+    /// The drone's pose at `t_us` (at or before its latest odometry), carried back from it by
+    /// its velocity and body rate, as a camera's capture time needs.
     fn pose_at(&self, t_us: u64) -> Option<DronePose> {
         let o = self.last?;
         let dt_s = (t_us as f64 - o.timestamp_us as f64) * 1e-6;
+        let turn = UnitQuaternion::from_scaled_axis(v3(o.angular_velocity_frd_rad_s) * dt_s);
         Some(DronePose {
             pos_ned_m: v3(o.position_ned_m) + v3(o.velocity_ned_m_s) * dt_s,
-            q_ned_frd: quat(o.q_wxyz),
+            q_ned_frd: quat(o.q_wxyz) * turn,
         })
     }
 
@@ -342,7 +343,12 @@ fn fly(use_imu: bool, c: &Conditions) -> Metrics {
         t += 0.01;
         let r = reference(t, z);
         for i in 0..DRONES {
-            let sp = drone_setpoint(&world, i, &r);
+            let mut sp = drone_setpoint(&world, i, &r);
+            // PX4's integrators hold the cable's pull in NED; a turning formation feeds it forward.
+            let ff = world.formation_pull_feedforward_m_s2(i, r.yaw);
+            for (a, f) in sp.acceleration.iter_mut().zip(ff.iter()) {
+                *a += *f as f32;
+            }
             world.set_setpoint(i, sp);
         }
         // One step at a time, so every input reaches the estimator in time order.

@@ -196,6 +196,15 @@ impl World {
         }
     }
 
+    /// The acceleration setpoint drone `i` adds once the formation has turned by `turn_rad` from
+    /// the heading its integrators settled at: `-(R(turn) - I) pull / m` (see
+    /// [`World::formation_cable_pull_n`]).
+    pub fn formation_pull_feedforward_m_s2(&self, i: usize, turn_rad: f64) -> V3 {
+        let pull = self.formation_cable_pull_n(i);
+        let turned = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, turn_rad) * pull;
+        -(turned - pull) / self.drones[i].mass_kg
+    }
+
     fn place_start(&mut self) {
         let n = self.cfg.drones;
         let g = self.cfg.gravity_m_s2;
