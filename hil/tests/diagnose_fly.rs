@@ -147,6 +147,8 @@ fn rotor_drag_is_found_from_the_drones_force_balance() {
 fn clean_flights_select_nothing_and_sit_on_the_measured_noise_floor() {
     let d = diagnosed("clean", "", 11);
     assert!(d.selected.is_empty(), "selected {:?}", d.selected);
+    // Nor does the learned catch-all find a law in noise.
+    assert!(!d.catch_all.generalises, "{:?}", d.catch_all);
     // The floor is measured by replaying with noise like the logs' own: a model that is right
     // leaves that much and no more.
     let (gap, floor) = (d.nominal.holdout_gap.load_pos_rms_m, d.noise_floor.load_pos_rms_m);
@@ -162,5 +164,56 @@ fn clean_flights_select_nothing_and_sit_on_the_measured_noise_floor() {
         (d.noise_floor.drone_position_sigma_m / NOISE_M - 1.0).abs() < 0.2,
         "drone noise estimated at {} m",
         d.noise_floor.drone_position_sigma_m
+    );
+}
+
+#[test]
+fn the_learned_cable_force_generalises_to_a_shape_it_was_not_trained_on() {
+    // A latency in the drones' states, with no named effect to take it: the cables' upper ends
+    // lag, which pulls each cable across its length in proportion to the relative velocity of its
+    // two ends, a force law the catch-all can learn. Trained on circles, scored on a figure eight.
+    let dir = tempfile::tempdir().unwrap();
+    let effect = "sensor_latency_s = 0.05";
+    let circle = scenario("circle", "chain", effect, NOISE_M);
+    let figure8 = scenario("figure8", "chain", effect, NOISE_M);
+    let read = |path: PathBuf| Flight::from_ulog(&UlogFile::open(&path).unwrap(), "fly".into()).unwrap();
+    let train = [
+        read(flown(dir.path(), "learn_circle_a", &circle, 21)),
+        read(flown(dir.path(), "learn_circle_b", &circle, 22)),
+    ];
+    let holdout = [read(flown(dir.path(), "learn_figure8", &figure8, 23))];
+    let nominal = train[0].nominal.clone().expect("a fly log says its rig");
+    let replay = Replay::default();
+    let trained = slung_hil::diagnose::learned::train(&nominal, &train, &replay, |_| {});
+    let before = residuals(&holdout, &nominal, &replay);
+    let after = residuals(&holdout, &trained.model, &replay);
+    eprintln!(
+        "train cost {} -> {} (step {} of {}, {} replays); held-out {:?} -> {:?}, cost {} -> {}",
+        trained.train_cost_before,
+        trained.train_cost_after,
+        trained.kept_step,
+        trained.steps,
+        trained.replays,
+        before.gap(),
+        after.gap(),
+        before.cost(),
+        after.cost()
+    );
+    assert!(
+        trained.kept_step > 1,
+        "a step in the replay loop helped the validation windows"
+    );
+    let (gap0, gap1) = (before.gap(), after.gap());
+    assert!(
+        gap1.load_pos_rms_m < 0.4 * gap0.load_pos_rms_m,
+        "held-out load position {} m -> {} m",
+        gap0.load_pos_rms_m,
+        gap1.load_pos_rms_m
+    );
+    assert!(
+        after.cost() < 0.3 * before.cost(),
+        "held-out cost {} -> {}",
+        before.cost(),
+        after.cost()
     );
 }

@@ -30,12 +30,19 @@ pub fn run(inputs: &Inputs, json: Option<&Path>, report_dir: Option<&Path>) -> a
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     eprintln!(
-        "held-out load position gap {:.3} m -> {:.3} m ({:.0} % shrink) with [{}]; noise floor {:.3} m",
+        "held-out load position gap {:.3} m -> {:.3} m ({:.0} % shrink) with [{}]; noise floor {:.3} m; \
+         learned catch-all: {:.3} m ({})",
         d.nominal.holdout_gap.load_pos_rms_m,
         d.final_.holdout_gap.load_pos_rms_m,
         100.0 * d.final_.shrink,
         d.selected.join(", "),
-        d.noise_floor.load_pos_rms_m
+        d.noise_floor.load_pos_rms_m,
+        d.catch_all.holdout_gap.load_pos_rms_m,
+        if d.catch_all.generalises {
+            "generalises"
+        } else {
+            "does not generalise"
+        }
     );
     Ok(())
 }

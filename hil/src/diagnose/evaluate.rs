@@ -14,6 +14,8 @@ pub struct Replay {
     pub window_s: f64,
     /// A window starts only with the load this far above its resting height (cables carrying it).
     pub min_height_m: f64,
+    /// Only every this many windows is replayed (1: all); they are numbered among themselves.
+    pub every: usize,
 }
 
 impl Default for Replay {
@@ -21,6 +23,7 @@ impl Default for Replay {
         Self {
             window_s: 3.0,
             min_height_m: 0.15,
+            every: 1,
         }
     }
 }
@@ -96,6 +99,25 @@ impl Residuals {
         self.samples.iter().map(sample_cost).sum::<f64>() / n
     }
 
+    /// The residuals as one vector whose squared norm is [`Residuals::cost`]: per sample its
+    /// position, weighted attitude and weighted force residual, over the square root of the count.
+    pub fn vector(&self) -> nalgebra::DVector<f64> {
+        self.vector_where(|_| true)
+    }
+
+    /// [`Residuals::vector`] of the samples `keep` picks: its squared norm is their mean cost.
+    pub fn vector_where(&self, keep: impl Fn(&Residual) -> bool) -> nalgebra::DVector<f64> {
+        let kept: Vec<&Residual> = self.samples.iter().filter(|r| keep(r)).collect();
+        let norm = 1.0 / (kept.len().max(1) as f64).sqrt();
+        let mut v = Vec::with_capacity(7 * kept.len());
+        for r in kept {
+            v.extend(r.pos_m.iter().copied());
+            v.extend(r.att_rad.iter().map(|a| ATT_WEIGHT_M_PER_RAD * a));
+            v.push(FORCE_WEIGHT_M_PER_N * r.drone_force_sq_n2.max(0.0).sqrt());
+        }
+        nalgebra::DVector::from_vec(v) * norm
+    }
+
     /// Mean cost of each window, in a fixed order (flight, window), for paired comparisons.
     pub fn window_costs(&self) -> Vec<f64> {
         let total: usize = self.windows.iter().sum();
@@ -120,6 +142,14 @@ impl Residuals {
             .map(|(s, &c)| if c > 0 { s / c as f64 } else { 0.0 })
             .collect()
     }
+}
+
+/// Start samples of the windows replayed (each `replay.every`-th of [`window_starts`]).
+pub fn replayed_starts(flight: &Flight, replay: &Replay) -> Vec<usize> {
+    window_starts(flight, replay)
+        .into_iter()
+        .step_by(replay.every.max(1))
+        .collect()
 }
 
 /// Window start samples of a flight: every `window_s`, at a valid, lifted sample.
@@ -149,7 +179,7 @@ fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: u
     let mut windows = Vec::with_capacity(flights.len());
     let mut tasks = Vec::new();
     for (f, flight) in flights.iter().enumerate() {
-        let starts = window_starts(flight, replay);
+        let starts = replayed_starts(flight, replay);
         windows.push(starts.len());
         tasks.extend(starts.into_iter().enumerate().map(|(index, start)| Window {
             flight: f,
@@ -318,6 +348,15 @@ mod tests {
         assert!(
             one.samples.iter().any(|r| r.drone_force_sq_n2 > 0.0),
             "the force channel is scored"
+        );
+        // The vector the catch-all is trained on is the same cost, channel for channel.
+        let v = one.vector();
+        assert_eq!(v.len(), 7 * one.samples.len());
+        assert!(
+            (v.norm_squared() - one.cost()).abs() <= 1e-12 * one.cost(),
+            "{} vs {}",
+            v.norm_squared(),
+            one.cost()
         );
         for threads in [2, 3, 64] {
             let many = residuals_on(&flights, &p, &replay, threads);

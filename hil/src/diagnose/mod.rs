@@ -17,6 +17,7 @@ pub mod effects;
 pub mod evaluate;
 pub mod fit;
 pub mod flight;
+pub mod learned;
 pub mod model;
 pub mod plots;
 pub mod reference;
@@ -102,6 +103,33 @@ pub struct NoiseFloor {
     pub drone_position_sigma_m: f64,
 }
 
+/// The catch-all learned term ([`learned`]), trained on the training flights on top of the
+/// selected effects and scored on the held-out ones.
+#[derive(Debug, Clone, Serialize)]
+pub struct CatchAllReport {
+    pub network: String,
+    pub trained_weights: usize,
+    pub train_cost_before: f64,
+    pub train_cost_after: f64,
+    /// Training steps tried (the geometric fit, then each step in the replay loop) and the one the
+    /// validation windows kept (0: none, the term stays zero).
+    pub steps: usize,
+    pub kept_step: usize,
+    /// Replays of the training flights the training took.
+    pub replays: usize,
+    /// The held-out gap no named effect explains: the gap with the selected effects.
+    pub unexplained_residual: Gap,
+    /// The held-out gap with the learned term added.
+    pub holdout_gap: Gap,
+    /// Fractions of the unexplained residual the learned term removes on the held-out flights.
+    pub holdout_shrink: f64,
+    pub holdout_shrink_force: Option<f64>,
+    pub holdout_shrink_cost: f64,
+    pub t_stat: f64,
+    /// Whether it generalises to the held-out flights by the rule effects are selected by.
+    pub generalises: bool,
+}
+
 /// The whole diagnosis (the contract's JSON).
 #[derive(Debug, Clone, Serialize)]
 pub struct Diagnosis {
@@ -118,6 +146,7 @@ pub struct Diagnosis {
     #[serde(rename = "final")]
     pub final_: FinalReport,
     pub noise_floor: NoiseFloor,
+    pub catch_all: CatchAllReport,
     pub reference_sim: Vec<reference::Comparison>,
     /// Residuals kept for the report's plots (not serialised).
     #[serde(skip)]
@@ -179,6 +208,27 @@ fn shrink(before: f64, after: f64) -> f64 {
 /// floor and more than `minimum`.
 fn gains(before: f64, after: f64, floor: f64, minimum: f64) -> bool {
     before - after > minimum.max(MIN_GAIN_OF_NOISE_FLOOR * floor)
+}
+
+/// The selection rule: the paired t statistic `t` over the held-out windows is significant and the
+/// position gap, or the drones' force gap, falls from `before` to `after` by more than the floor
+/// allows.
+fn significant_gain(t: f64, before: &Gap, after: &Gap, floor: &NoiseFloor) -> bool {
+    let position = gains(
+        before.load_pos_rms_m,
+        after.load_pos_rms_m,
+        floor.load_pos_rms_m,
+        MIN_GAIN_M,
+    );
+    let force = match (
+        before.drone_force_rms_n,
+        after.drone_force_rms_n,
+        floor.drone_force_rms_n,
+    ) {
+        (Some(before), Some(after), Some(floor)) => gains(before, after, floor, MIN_GAIN_N),
+        _ => false,
+    };
+    t > T_CRITICAL && (position || force)
 }
 
 fn force_shrink(before: &Gap, after: &Gap) -> Option<f64> {
@@ -315,22 +365,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                     }),
                 });
             }
-            let gap = cand.holdout.gap();
-            let position_gain = gains(
-                current_gap.load_pos_rms_m,
-                gap.load_pos_rms_m,
-                noise_floor.load_pos_rms_m,
-                MIN_GAIN_M,
-            );
-            let force_gain = match (
-                current_gap.drone_force_rms_n,
-                gap.drone_force_rms_n,
-                noise_floor.drone_force_rms_n,
-            ) {
-                (Some(before), Some(after), Some(floor)) => gains(before, after, floor, MIN_GAIN_N),
-                _ => false,
-            };
-            let significant = cand.identifiable && t > T_CRITICAL && (position_gain || force_gain);
+            let significant = cand.identifiable && significant_gain(t, &current_gap, &cand.holdout.gap(), &noise_floor);
             if round == 0
                 && let Some(r) = effects_report.last_mut()
             {
@@ -350,6 +385,15 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
     effects_report.sort_by(|a, b| b.holdout_shrink_cost.total_cmp(&a.holdout_shrink_cost));
 
     let final_gap = current_holdout.gap();
+    let catch_all = catch_all(
+        &current,
+        &current_holdout,
+        &train,
+        &holdout,
+        &replay,
+        &noise_floor,
+        &mut progress,
+    );
     progress("breakdown and reference simulations");
     let where_ = breakdown::shares(&holdout, &nominal_holdout);
     let regimes = breakdown::regimes(&holdout, &nominal_holdout, &current_holdout);
@@ -377,9 +421,54 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
             params: final_values,
         },
         noise_floor,
+        catch_all,
         reference_sim,
         plot_data,
     })
+}
+
+/// Trains the catch-all on top of `named` (the nominal model with the selected effects) and scores
+/// it on the held-out flights against `named_holdout`.
+fn catch_all(
+    named: &Params,
+    named_holdout: &Residuals,
+    train: &[Flight],
+    holdout: &[Flight],
+    replay: &Replay,
+    floor: &NoiseFloor,
+    progress: &mut impl FnMut(&str),
+) -> CatchAllReport {
+    let trained = learned::train(named, train, replay, |i| {
+        progress(&format!(
+            "catch-all: learned cable force, step {} of {}",
+            i + 1,
+            learned::ITERATIONS
+        ));
+    });
+    let scored = residuals(holdout, &trained.model, replay);
+    let (before, after) = (named_holdout.gap(), scored.gap());
+    let t = paired_t(&named_holdout.window_costs(), &scored.window_costs());
+    CatchAllReport {
+        network: format!(
+            "random-feature network {}-{}-3 (tanh) with a linear path, its output fitted to the logged \
+             geometry, then trained in the replay loop",
+            learned::INPUTS,
+            learned::HIDDEN
+        ),
+        trained_weights: learned::TRAINED,
+        train_cost_before: trained.train_cost_before,
+        train_cost_after: trained.train_cost_after,
+        steps: trained.steps,
+        kept_step: trained.kept_step,
+        replays: trained.replays,
+        unexplained_residual: before,
+        holdout_gap: after,
+        holdout_shrink: shrink(before.load_pos_rms_m, after.load_pos_rms_m),
+        holdout_shrink_force: force_shrink(&before, &after),
+        holdout_shrink_cost: shrink(named_holdout.cost(), scored.cost()),
+        t_stat: t,
+        generalises: significant_gain(t, &before, &after, floor),
+    }
 }
 
 #[cfg(test)]

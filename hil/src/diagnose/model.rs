@@ -8,7 +8,10 @@
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use slung_firmware::estimator::GRAVITY_M_S2;
 
-use super::flight::Flight;
+use std::sync::Arc;
+
+use super::flight::{DroneState, Flight};
+use super::learned::CableNet;
 
 const AIR_DENSITY_KG_M3: f64 = 1.225;
 /// Kevlar: stiff enough to act as a constraint, soft enough for a 1 ms explicit step.
@@ -58,6 +61,8 @@ pub struct Params {
     pub thrust_scale: f64,
     /// Rotor drag: a force against the drone's air velocity in its rotor plane, N per m/s.
     pub drone_drag_n_s_m: f64,
+    /// The catch-all: a learned shift of each cable's upper end ([`super::learned`]).
+    pub learned: Option<Arc<CableNet>>,
 }
 
 impl Params {
@@ -83,6 +88,7 @@ impl Params {
             drone_mass_kg: 0.0,
             thrust_scale: 1.0,
             drone_drag_n_s_m: 0.0,
+            learned: None,
         }
     }
 
@@ -191,8 +197,8 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
         let mut worst = 0.0f64;
         for (i, r_body) in attachments.iter().enumerate() {
             let drone = flight.drone_at(i, t0_s + params.sensor_latency_s);
-            let top = drone.pos + drone.att * offset;
-            let d = top - (state.pos + state.att * r_body);
+            let bottom = state.pos + state.att * r_body;
+            let d = upper_end(params, &drone, offset, length, &bottom) - bottom;
             let over = d.norm() - length;
             if over > 0.0 {
                 state.pos += d.normalize() * over;
@@ -204,6 +210,22 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
         }
     }
     state
+}
+
+/// Where a cable pulls a drone from: its attachment `offset` below the drone, moved by the
+/// catch-all ([`super::learned`]) where there is one, from the relative motion of the cable's ends.
+fn upper_end(
+    params: &Params,
+    drone: &DroneState,
+    offset: Vector3<f64>,
+    length: f64,
+    bottom: &Vector3<f64>,
+) -> Vector3<f64> {
+    let top = drone.pos + drone.att * offset;
+    match &params.learned {
+        Some(net) => top + net.shift_m(&((top - bottom) / length), &drone.vel),
+        None => top,
+    }
 }
 
 /// What a model run predicts at each of its times.
@@ -266,9 +288,9 @@ pub fn predict(
             for (i, r_body) in attachments.iter().enumerate() {
                 // Logged drone states lag the truth by the latency: the truth at t is logged at t + latency.
                 let drone = drones.at(i, t + params.sensor_latency_s);
-                let top = drone.pos + drone.att * offset;
                 let r_world = rot * r_body;
                 let bottom = state.pos + r_world;
+                let top = upper_end(params, &drone, offset, length, &bottom);
                 let d = top - bottom;
                 let dist = d.norm();
                 if dist < 1e-9 {

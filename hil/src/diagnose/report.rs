@@ -89,6 +89,12 @@ pub fn markdown(d: &Diagnosis) -> String {
         ),
         (selected, f.load_pos_rms_m, f.load_att_rms_deg, f.drone_force_rms_n),
         (
+            "... and the learned term (catch-all)".to_string(),
+            d.catch_all.holdout_gap.load_pos_rms_m,
+            d.catch_all.holdout_gap.load_att_rms_deg,
+            d.catch_all.holdout_gap.drone_force_rms_n,
+        ),
+        (
             "noise floor".to_string(),
             floor.load_pos_rms_m,
             floor.load_att_rms_deg,
@@ -103,6 +109,28 @@ pub fn markdown(d: &Diagnosis) -> String {
         "Held-out shrink: {:.0} % of the position gap, {:.0} % of the attitude gap.\n",
         100.0 * d.final_.shrink,
         100.0 * d.final_.shrink_att
+    );
+    let c = &d.catch_all;
+    let _ = writeln!(s, "## Unexplained residual\n");
+    let _ = writeln!(
+        s,
+        "What no named effect explains: {:.3} m of held-out load position RMS (the noise floor is {:.3} m). \
+         A learned cable term ({}, {} weights) trained on the training flights (cost {:.3e} -> {:.3e}) \
+         changes the held-out position gap by {:+.0} % and the cost by {:+.0} % (paired t {:.1}): {}.\n",
+        c.unexplained_residual.load_pos_rms_m,
+        floor.load_pos_rms_m,
+        c.network,
+        c.trained_weights,
+        c.train_cost_before,
+        c.train_cost_after,
+        -100.0 * c.holdout_shrink,
+        -100.0 * c.holdout_shrink_cost,
+        c.t_stat,
+        if c.generalises {
+            "it generalises to the held-out flights, so part of the residual is a repeatable law of the cables' motion that no candidate names"
+        } else {
+            "it does not generalise to the held-out flights, so what is left is not a repeatable law of the cables' motion (flight-to-flight differences, or noise)"
+        }
     );
     let _ = writeln!(s, "## Where (nominal model, held-out flights)\n");
     let _ = writeln!(s, "| channel | phase | share | RMS | samples |");
