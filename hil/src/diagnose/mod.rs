@@ -440,7 +440,7 @@ fn catch_all(
 ) -> CatchAllReport {
     let trained = learned::train(named, train, replay, |i| {
         progress(&format!(
-            "catch-all: learned cable force, step {} of {}",
+            "catch-all: learned cable term, step {} of {}",
             i + 1,
             learned::ITERATIONS
         ));

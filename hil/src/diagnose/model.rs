@@ -5,10 +5,10 @@
 //! is the output. The nominal model is the thesis's: inextensible (here: Kevlar-stiff) massless
 //! cables, no drag, no wind, ideal sensors.
 
+use std::sync::Arc;
+
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use slung_firmware::estimator::GRAVITY_M_S2;
-
-use std::sync::Arc;
 
 use super::flight::{DroneState, Flight};
 use super::learned::CableNet;
