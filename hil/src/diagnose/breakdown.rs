@@ -9,55 +9,60 @@ use super::evaluate::{Replay, Residuals, residuals};
 use super::flight::Flight;
 use super::model::Params;
 
-const CHANNELS: [&str; 6] = [
+const CHANNELS: [&str; 7] = [
     "load_pos_north",
     "load_pos_east",
     "load_pos_down",
     "load_att_roll",
     "load_att_pitch",
     "load_att_yaw",
+    "drone_force",
 ];
+/// Which residual energy a channel shares in: position, attitude, the drones' force balance.
+const KIND: [usize; 7] = [0, 0, 0, 1, 1, 1, 2];
 
 /// One channel in one phase: its share of the residual energy of its kind (position channels
-/// share the squared position error, attitude channels the squared attitude error).
+/// share the squared position error, attitude channels the squared attitude error, and the
+/// drones' force balance, where it is scored, its own).
 #[derive(Debug, Clone, Serialize)]
 pub struct Share {
     pub channel: &'static str,
     pub phase: &'static str,
     pub share: f64,
-    /// RMS of the channel in the phase: metres or degrees.
+    /// RMS of the channel in the phase: metres, degrees or newtons (mean over the drones).
     pub rms: f64,
     pub samples: usize,
 }
 
 /// Channel x phase shares, largest first.
 pub fn shares(flights: &[Flight], res: &Residuals) -> Vec<Share> {
+    let channels = if res.has_force_channel { 7 } else { 6 };
     let mut sums: BTreeMap<(&'static str, usize), (f64, usize)> = BTreeMap::new();
-    let (mut pos_total, mut att_total) = (0.0, 0.0);
+    let mut totals = [0.0; 3];
     for r in &res.samples {
         let phase = flights[r.flight].phase[r.sample];
-        for c in 0..6 {
-            let v = if c < 3 { r.pos_m[c] } else { r.att_rad[c - 3] };
+        for c in 0..channels {
+            let squared = match c {
+                0..3 => r.pos_m[c].powi(2),
+                3..6 => r.att_rad[c - 3].powi(2),
+                _ => r.drone_force_sq_n2,
+            };
             let e = sums.entry((phase, c)).or_default();
-            e.0 += v * v;
+            e.0 += squared;
             e.1 += 1;
-            if c < 3 {
-                pos_total += v * v;
-            } else {
-                att_total += v * v;
-            }
+            totals[KIND[c]] += squared;
         }
     }
     let mut out: Vec<Share> = sums
         .into_iter()
         .map(|((phase, c), (sum, n))| {
-            let total = if c < 3 { pos_total } else { att_total };
+            let total = totals[KIND[c]];
             let rms = (sum / n.max(1) as f64).sqrt();
             Share {
                 channel: CHANNELS[c],
                 phase,
                 share: if total > 0.0 { sum / total } else { 0.0 },
-                rms: if c < 3 { rms } else { rms.to_degrees() },
+                rms: if KIND[c] == 1 { rms.to_degrees() } else { rms },
                 samples: n,
             }
         })
@@ -249,3 +254,45 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
 
 /// The noise floor's draws are the same on every run.
 const NOISE_SEED: u64 = 0x5eed;
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Vector3;
+
+    use super::*;
+    use crate::diagnose::evaluate::Residual;
+    use crate::diagnose::model::tests::hovering_flight;
+
+    #[test]
+    fn each_kind_of_residual_is_shared_out_by_channel_and_phase() {
+        let p = Params::musls_rig();
+        let mut flight = hovering_flight(3, 1.0, 1.0, &p);
+        flight.phase[5..].fill("MISSION");
+        let sample = |k: usize, north: f64, force_n: f64| Residual {
+            flight: 0,
+            sample: k,
+            window: 0,
+            pos_m: Vector3::new(north, 0.0, 0.0),
+            att_rad: Vector3::new(0.0, 0.0, 0.01),
+            drone_force_sq_n2: force_n * force_n,
+        };
+        let mut res = Residuals {
+            samples: vec![sample(1, 0.1, 1.0), sample(6, 0.3, 3.0)],
+            windows: vec![1],
+            has_force_channel: true,
+        };
+        let found = |out: &[Share], channel: &str, phase: &str| {
+            out.iter().find(|s| s.channel == channel && s.phase == phase).cloned()
+        };
+        let out = shares(&[flight.clone()], &res);
+        let mission = found(&out, "load_pos_north", "MISSION").unwrap();
+        assert!((mission.share - 0.9).abs() < 1e-12 && (mission.rms - 0.3).abs() < 1e-12);
+        let force = found(&out, "drone_force", "MISSION").unwrap();
+        assert!((force.share - 0.9).abs() < 1e-12 && (force.rms - 3.0).abs() < 1e-12);
+        let yaw = found(&out, "load_att_yaw", "HOLD").unwrap();
+        assert!((yaw.share - 0.5).abs() < 1e-12 && (yaw.rms - 0.01f64.to_degrees()).abs() < 1e-9);
+        // Without the drones' mass there is no force channel to share out.
+        res.has_force_channel = false;
+        assert!(found(&shares(&[flight], &res), "drone_force", "MISSION").is_none());
+    }
+}

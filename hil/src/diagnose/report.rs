@@ -133,7 +133,7 @@ pub fn markdown(d: &Diagnosis) -> String {
         }
     );
     let _ = writeln!(s, "## Where (nominal model, held-out flights)\n");
-    let _ = writeln!(s, "| channel | phase | share | RMS | samples |");
+    let _ = writeln!(s, "| channel | phase | share | RMS (m, deg or N) | samples |");
     let _ = writeln!(s, "|---|---|---|---|---|");
     for w in d.where_.iter().take(12) {
         let _ = writeln!(
