@@ -155,7 +155,9 @@ impl<'a> FormatDef<'a> {
         Ok(def)
     }
 
-    /// A definition whose fields `fields` already passed [`FormatDef::parse`].
+    /// A definition whose fields `fields` already passed [`FormatDef::parse`] (the whole-file
+    /// reader keeps only that text).
+    #[cfg(feature = "std")]
     pub(crate) fn checked(name: &'a str, fields: &'a str) -> Self {
         Self { name, fields }
     }
