@@ -614,6 +614,36 @@ mod tests {
     }
 
     #[test]
+    fn attitudes_taken_from_the_bus_are_stamped_with_their_arrival() {
+        // This drone's attitude and a peer's, yawing in step at 0.75 rad/s, arrive at 50 Hz: a
+        // marker captured 0.1 s ago is placed with the attitude of 0.1 s ago (4.3 degrees back).
+        let core = CoreConfig::default();
+        let mut estimation = Estimation::new(&core, Some(&camera()), &EstimatorTuning::default());
+        let yaw = |t_us: u64| UnitQuaternion::from_euler_angles(0.0, 0.0, 0.75e-6 * t_us as f64);
+        let q4 = |q: UnitQuaternion<f64>| [q.w, q.i, q.j, q.k].map(|v| v as f32);
+        let now_us = 1_000_000;
+        for k in 0..=50u64 {
+            let t = k * 20_000;
+            let own = AnyMessage::VehicleAttitude(VehicleAttitude {
+                q: q4(yaw(t)),
+                ..Default::default()
+            });
+            let peer = AnyMessage::PeerStatus(PeerStatus {
+                drone_id: 2,
+                q: q4(yaw(t)),
+                ..Default::default()
+            });
+            estimation.take(t, &own).unwrap();
+            estimation.take(t, &peer).unwrap();
+        }
+        let capture_us = now_us - 100_000;
+        for i in [0, 1] {
+            let q = estimation.tracks[i].attitude_at(capture_us).unwrap();
+            assert!(q.angle_to(&yaw(capture_us)).to_degrees() < 0.01, "drone {}", i + 1);
+        }
+    }
+
+    #[test]
     fn own_echo_foreign_ids_and_non_finite_poses_are_ignored() {
         let core = CoreConfig::default();
         let mut estimation = Estimation::new(&core, Some(&camera()), &EstimatorTuning::default());

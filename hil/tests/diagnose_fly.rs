@@ -184,26 +184,17 @@ fn the_learned_cable_force_generalises_to_a_shape_it_was_not_trained_on() {
     let holdout = [read(flown(dir.path(), "learn_figure8", &figure8, 23))];
     let nominal = train[0].nominal.clone().expect("a fly log says its rig");
     let replay = Replay::default();
-    let trained = slung_hil::diagnose::learned::train(&nominal, &train, &replay, |_| {});
+    // Through the diagnosis's own catch-all step, as its report says it, against the measured floor.
     let before = residuals(&holdout, &nominal, &replay);
-    let after = residuals(&holdout, &trained.model, &replay);
-    eprintln!(
-        "train cost {} -> {} (step {} of {}, {} replays); held-out {:?} -> {:?}, cost {} -> {}",
-        trained.train_cost_before,
-        trained.train_cost_after,
-        trained.kept_step,
-        trained.steps,
-        trained.replays,
-        before.gap(),
-        after.gap(),
-        before.cost(),
-        after.cost()
-    );
+    let floor = slung_hil::diagnose::breakdown::noise_floor(&holdout, &nominal, &before, &replay);
+    let c = slung_hil::diagnose::catch_all(&nominal, &before, &train, &holdout, &replay, &floor, &mut |_| {});
+    eprintln!("{c:?}");
     assert!(
-        trained.kept_step > 1,
+        c.kept_step > 1,
         "a step in the replay loop helped the validation windows"
     );
-    let (gap0, gap1) = (before.gap(), after.gap());
+    let (gap0, gap1) = (c.unexplained_residual, c.holdout_gap);
+    assert_eq!(gap0, before.gap());
     assert!(
         gap1.load_pos_rms_m < 0.4 * gap0.load_pos_rms_m,
         "held-out load position {} m -> {} m",
@@ -211,9 +202,9 @@ fn the_learned_cable_force_generalises_to_a_shape_it_was_not_trained_on() {
         gap1.load_pos_rms_m
     );
     assert!(
-        after.cost() < 0.3 * before.cost(),
-        "held-out cost {} -> {}",
-        before.cost(),
-        after.cost()
+        c.holdout_shrink_cost > 0.7,
+        "held-out cost shrinks by {}",
+        c.holdout_shrink_cost
     );
+    assert!(c.generalises, "the report says it generalises");
 }

@@ -280,10 +280,7 @@ fn turn_formation(model: CableModel, carry: bool) -> (f64, f64) {
         }
         for i in 0..3 {
             let mut sp = drone_setpoint(&world, i, &r);
-            let ff = world.formation_pull_feedforward_m_s2(i, th);
-            for (a, f) in sp.acceleration.iter_mut().zip(ff.iter()) {
-                *a += *f as f32;
-            }
+            sp.add_acceleration(&world.formation_pull_feedforward_m_s2(i, th));
             world.set_setpoint(i, sp);
         }
         world.run_until(t);

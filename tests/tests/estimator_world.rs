@@ -345,10 +345,7 @@ fn fly(use_imu: bool, c: &Conditions) -> Metrics {
         for i in 0..DRONES {
             let mut sp = drone_setpoint(&world, i, &r);
             // PX4's integrators hold the cable's pull in NED; a turning formation feeds it forward.
-            let ff = world.formation_pull_feedforward_m_s2(i, r.yaw);
-            for (a, f) in sp.acceleration.iter_mut().zip(ff.iter()) {
-                *a += *f as f32;
-            }
+            sp.add_acceleration(&world.formation_pull_feedforward_m_s2(i, r.yaw));
             world.set_setpoint(i, sp);
         }
         // One step at a time, so every input reaches the estimator in time order.

@@ -152,6 +152,15 @@ pub fn replayed_starts(flight: &Flight, replay: &Replay) -> Vec<usize> {
         .collect()
 }
 
+/// The samples a window starting at sample `start` scores: the valid ones after it, up to
+/// `replay.window_s` later.
+pub fn scored_samples<'a>(flight: &'a Flight, replay: &Replay, start: usize) -> impl Iterator<Item = usize> + 'a {
+    let end_s = flight.t_s[start] + replay.window_s + 1e-9;
+    (start + 1..flight.len())
+        .take_while(move |&k| flight.t_s[k] <= end_s)
+        .filter(|&k| flight.load_valid[k])
+}
+
 /// Window start samples of a flight: every `window_s`, at a valid, lifted sample.
 pub fn window_starts(flight: &Flight, replay: &Replay) -> Vec<usize> {
     let mut starts = Vec::new();
@@ -260,14 +269,9 @@ fn window_residuals(
     let t0 = flight.t_s[k0];
     times.clear();
     indices.clear();
-    for k in k0 + 1..flight.len() {
-        if flight.t_s[k] > t0 + replay.window_s + 1e-9 {
-            break;
-        }
-        if flight.load_valid[k] {
-            times.push(flight.t_s[k]);
-            indices.push(k);
-        }
+    for k in scored_samples(flight, replay, k0) {
+        times.push(flight.t_s[k]);
+        indices.push(k);
     }
     let start = restart_state(flight, params, attachments, k0);
     predict(flight, params, attachments, start, t0, times, out);

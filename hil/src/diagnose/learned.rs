@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::evaluate::{Replay, Residual, replayed_starts, residuals, window_starts};
+use super::evaluate::{Replay, Residual, replayed_starts, residuals, scored_samples, window_starts};
 use super::flight::Flight;
 use super::model::{Params, attachment_points};
 
@@ -58,10 +58,8 @@ const MAX_WINDOWS: usize = 64;
 pub struct CableNet {
     w1: SMatrix<f64, HIDDEN, INPUTS>,
     b1: SVector<f64, HIDDEN>,
-    /// Output rows over the basis: hidden units, inputs, 1.
+    /// Output rows over the basis: hidden units, inputs, 1 (in units of `SHIFT_SCALE_M`).
     out: SMatrix<f64, 3, BASIS>,
-    /// Metres of shift per unit of output.
-    scale_m: f64,
 }
 
 /// The basis the trained weights multiply: the hidden units, the inputs, 1.
@@ -69,7 +67,7 @@ type Basis = SVector<f64, BASIS>;
 
 impl CableNet {
     /// Random hidden layer (unit-variance pre-activations for unit features), zero output.
-    pub fn untrained(scale_m: f64, seed: u64) -> Self {
+    pub fn untrained(seed: u64) -> Self {
         let mut rng = StdRng::seed_from_u64(seed);
         let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
         let gain = 1.0 / (INPUTS as f64).sqrt();
@@ -77,7 +75,6 @@ impl CableNet {
             w1: SMatrix::from_fn(|_, _| normal() * gain),
             b1: SVector::from_fn(|_, _| normal() * 0.5),
             out: SMatrix::zeros(),
-            scale_m,
         }
     }
 
@@ -99,7 +96,7 @@ impl CableNet {
 
     /// The shift before saturation: linear in the weights.
     fn raw_shift(&self, phi: &Basis) -> Vector3<f64> {
-        self.out * phi * self.scale_m
+        self.out * phi * SHIFT_SCALE_M
     }
 
     /// The shift of a cable's upper end, metres (NED), from the chord over the cable's length and
@@ -162,15 +159,11 @@ fn prefit(base: &Params, flights: &[Flight], replay: &Replay, net: &CableNet) ->
     for flight in flights {
         let attachments = attachment_points(flight, base);
         // The samples of the fitted windows, as the replay scores them.
-        let starts = replayed_starts(flight, replay);
-        for k in 0..flight.len() {
-            let Some(window) = starts.partition_point(|&s| s < k).checked_sub(1) else {
-                continue;
-            };
-            let in_window = flight.t_s[k] <= flight.t_s[starts[window]] + replay.window_s + 1e-9;
-            if !(in_window && flight.load_valid[k]) || validates_window(window) {
-                continue;
-            }
+        let fitted = replayed_starts(flight, replay)
+            .into_iter()
+            .enumerate()
+            .filter(|&(window, _)| !validates_window(window));
+        for k in fitted.flat_map(|(_, start)| scored_samples(flight, replay, start)) {
             let (pos, att) = (flight.load_fit[k].pos, flight.load_att[k]);
             for (i, r_body) in attachments.iter().enumerate() {
                 let drone = flight.drone_at(i, flight.t_s[k] + base.sensor_latency_s);
@@ -227,7 +220,7 @@ pub fn train(base: &Params, flights: &[Flight], replay: &Replay, mut progress: i
         every: windows.div_ceil(MAX_WINDOWS).max(1),
         ..*replay
     };
-    let net = CableNet::untrained(SHIFT_SCALE_M, SEED);
+    let net = CableNet::untrained(SEED);
     let mut replays = 0;
     // The fitted windows' residual vector and the validation windows' cost.
     let mut run = |w: &[f64]| {
@@ -311,7 +304,7 @@ mod tests {
 
     #[test]
     fn the_shift_is_linear_in_the_trained_weights_and_zero_untrained() {
-        let mut net = CableNet::untrained(0.1, 1);
+        let mut net = CableNet::untrained(1);
         let (c, v) = (Vector3::new(0.3, -0.2, -0.9), Vector3::new(1.5, -0.5, 0.0));
         assert_eq!(net.shift_m(&c, &v), Vector3::zeros());
         let phi = net.basis(&c, &v);

@@ -428,8 +428,8 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
 }
 
 /// Trains the catch-all on top of `named` (the nominal model with the selected effects) and scores
-/// it on the held-out flights against `named_holdout`.
-fn catch_all(
+/// it on the held-out flights against `named_holdout`, by the rule effects are selected by.
+pub fn catch_all(
     named: &Params,
     named_holdout: &Residuals,
     train: &[Flight],

@@ -46,6 +46,13 @@ impl TrajectorySetpoint {
             ..Self::default()
         }
     }
+
+    /// Adds `acc` (NED, m/s^2) to the acceleration feed-forward; an axis left NaN stays so.
+    pub fn add_acceleration(&mut self, acc: &V3) {
+        for (a, f) in self.acceleration.iter_mut().zip(acc.iter()) {
+            *a += *f as f32;
+        }
+    }
 }
 
 /// Gains and limits, named after their PX4 parameters.
