@@ -91,10 +91,11 @@ pub struct OffboardConfig {
 impl Default for OffboardConfig {
     fn default() -> Self {
         let mut streams = heapless::Vec::new();
-        // ATTITUDE_QUATERNION, LOCAL_POSITION_NED, EXTENDED_SYS_STATE, BATTERY_STATUS; ODOMETRY
-        // and HIGHRES_IMU stopped: the first repeats the EKF state the two above carry, the second
-        // the drone's IMU, which nothing here reads. Each message wakes the daemon, which costs CPU.
-        for (message_id, rate_hz) in [(31, 50.0), (32, 50.0), (245, 5.0), (147, 1.0), (331, 0.0), (105, 0.0)] {
+        // ODOMETRY, EXTENDED_SYS_STATE, BATTERY_STATUS. ODOMETRY is the EKF's whole state (position,
+        // velocity, attitude, rates) from one sample, so ATTITUDE_QUATERNION and LOCAL_POSITION_NED,
+        // which split it over two messages PX4 sends at different instants, are stopped, and so is
+        // HIGHRES_IMU, the drone's IMU, which nothing here reads. Each message wakes the daemon.
+        for (message_id, rate_hz) in [(331, 50.0), (31, 0.0), (32, 0.0), (245, 5.0), (147, 1.0), (105, 0.0)] {
             // Six entries always fit MAX_STREAMS (8).
             let _ = streams.push(StreamRequest { message_id, rate_hz });
         }

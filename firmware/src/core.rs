@@ -8,6 +8,7 @@
 use embedded_hal::digital::OutputPin;
 use nalgebra::Vector3;
 
+use crate::cadence::Cadence;
 use crate::config::{ConfigError, CoreConfig, secs_to_us};
 use crate::coordination::Peers;
 use crate::formation::{DroneSetpoint, Formation, LoadReference, clamp_min_height, distance_violation};
@@ -266,8 +267,7 @@ pub struct Core {
     last_setpoint: Option<TrajectorySetpoint>,
     last_step_us: Option<u64>,
     sequence: u32,
-    next_status_us: u64,
-    status_period_us: u64,
+    status: Cadence,
     outputs: Outputs,
 }
 
@@ -315,8 +315,7 @@ impl Core {
             last_setpoint: None,
             last_step_us: None,
             sequence: 0,
-            next_status_us: 0,
-            status_period_us: secs_to_us(config.coordination.status_period_s).max(1),
+            status: Cadence::new(secs_to_us(config.coordination.status_period_s)),
             outputs: Outputs::default(),
             config,
         })
@@ -425,11 +424,14 @@ impl Core {
                 yawspeed: self.load_ref.yawspeed_rad_s,
             });
         }
-        if transition.is_some() || now_us >= self.next_status_us {
-            out.peer_status = Some(self.peer_status(now_us));
-            self.next_status_us = now_us + self.status_period_us;
+        // A phase change is announced at once, and the status schedule runs on from there.
+        if transition.is_some() {
+            self.status.restart();
         }
-        out.wake_at(self.next_status_us);
+        if self.status.take(now_us) {
+            out.peer_status = Some(self.peer_status(now_us));
+        }
+        out.wake_at(self.status.deadline_us());
         self.outputs = out;
         &self.outputs
     }
@@ -457,15 +459,15 @@ impl Core {
         }
         if let Some(o) = &inputs.odometry {
             self.session.handle_telemetry(now_us, o.timestamp, out);
-            // POSE_FRAME_NED = 1; FRD-frame odometry is not ours to interpret.
-            if o.pose_frame == 1 && finite3(&o.position) {
-                self.position_ned = Some(Vector3::from(o.position) + self.origin_ned);
-                if o.q.iter().all(|v| v.is_finite()) {
-                    self.yaw_rad = yaw_of(&o.q);
-                    self.attitude_q = Some(o.q);
+            // A world-FRD pose (arbitrary heading) is not ours to interpret.
+            if let Some(position) = o.position_ned() {
+                self.position_ned = Some(Vector3::from(position) + self.origin_ned);
+                if let Some(q) = o.attitude() {
+                    self.yaw_rad = yaw_of(&q);
+                    self.attitude_q = Some(q);
                 }
-                if o.velocity_frame == 1 && finite3(&o.velocity) {
-                    self.velocity_ned = Vector3::from(o.velocity);
+                if let Some(v) = o.velocity_ned() {
+                    self.velocity_ned = Vector3::from(v);
                 }
             }
         }

@@ -196,7 +196,13 @@ impl Estimation {
         match message {
             AnyMessage::VehicleLocalPosition(p) => self.own_position(now_us, [p.x, p.y, p.z], [p.vx, p.vy, p.vz]),
             AnyMessage::VehicleAttitude(a) => self.own_attitude(now_us, a.q),
-            AnyMessage::VehicleOdometry(o) => self.own_attitude(now_us, o.q),
+            AnyMessage::VehicleOdometry(o) => {
+                // The attitude first: the position feeds the pose and paces the prediction.
+                self.own_attitude(now_us, o.q);
+                if let Some(p) = o.position_ned() {
+                    self.own_position(now_us, p, o.velocity_ned().unwrap_or([f32::NAN; 3]));
+                }
+            }
             AnyMessage::PeerStatus(s) => self.peer(now_us, s),
             AnyMessage::MarkerObservation(o) => {
                 return self.marker(now_us, o, o.timestamp.saturating_sub(o.timestamp_sample));

@@ -7,6 +7,7 @@
 #![forbid(unsafe_code)]
 
 pub use slung_proto as proto;
+pub mod cadence;
 pub mod config;
 pub mod coordination;
 pub mod core;

@@ -7,6 +7,7 @@
 
 use heapless::Deque;
 
+use crate::cadence::Cadence;
 use crate::config::{CoreConfig, MAX_STREAMS, StreamRequest, secs_to_us};
 use crate::core::Outputs;
 use crate::log::Event;
@@ -49,7 +50,6 @@ pub struct Session {
     system_id: u8,
     source_component: u16,
     target_component: u8,
-    setpoint_period_us: u64,
     heartbeat_period_us: u64,
     warmup_us: u64,
     ack_timeout_us: u64,
@@ -75,7 +75,8 @@ pub struct Session {
     streams_pending: bool,
 
     stream_since_us: Option<u64>,
-    next_setpoint_us: u64,
+    /// The setpoint stream's schedule.
+    setpoints: Cadence,
     next_heartbeat_us: u64,
     queue: Deque<VehicleCommand, QUEUE_LEN>,
     in_flight: Option<InFlight>,
@@ -98,7 +99,6 @@ impl Session {
             system_id: config.drone_id,
             source_component: o.source_component,
             target_component: o.target_component,
-            setpoint_period_us: (1e6 / o.setpoint_rate_hz.max(1.0)) as u64,
             heartbeat_period_us: secs_to_us(o.heartbeat_period_s).max(1),
             warmup_us: secs_to_us(o.offboard_warmup_s),
             ack_timeout_us: secs_to_us(o.ack_timeout_s).max(1),
@@ -119,7 +119,7 @@ impl Session {
             terminated: false,
             streams_pending: true,
             stream_since_us: None,
-            next_setpoint_us: 0,
+            setpoints: Cadence::new((1e6 / o.setpoint_rate_hz.max(1.0)) as u64),
             next_heartbeat_us: 0,
             queue: Deque::new(),
             in_flight: None,
@@ -462,9 +462,9 @@ impl Session {
             Some(sp) => {
                 if self.stream_since_us.is_none() {
                     self.stream_since_us = Some(now_us);
-                    self.next_setpoint_us = now_us;
+                    self.setpoints.restart();
                 }
-                if now_us >= self.next_setpoint_us {
+                if self.setpoints.take(now_us) {
                     out.offboard_control_mode = Some(OffboardControlMode {
                         timestamp: now_us,
                         position: true,
@@ -474,11 +474,6 @@ impl Session {
                         timestamp: now_us,
                         ..*sp
                     });
-                    self.next_setpoint_us += self.setpoint_period_us;
-                    // A late tick sends one setpoint, not a burst.
-                    if self.next_setpoint_us <= now_us {
-                        self.next_setpoint_us = now_us + self.setpoint_period_us;
-                    }
                 }
             }
             None => self.stream_since_us = None,
@@ -487,7 +482,7 @@ impl Session {
         self.send_commands(now_us, out);
         let mut wake = self.next_heartbeat_us;
         if self.stream_since_us.is_some() {
-            wake = wake.min(self.next_setpoint_us);
+            wake = wake.min(self.setpoints.deadline_us());
         }
         if let Some(f) = self.in_flight {
             wake = wake.min(f.sent_us + self.ack_timeout_us);
@@ -701,11 +696,11 @@ pub(crate) mod tests {
         assert_eq!(
             intervals.as_slice(),
             &[
-                (31.0, 20_000.0),
-                (32.0, 20_000.0),
+                (331.0, 20_000.0),
+                (31.0, -1.0),
+                (32.0, -1.0),
                 (245.0, 200_000.0),
                 (147.0, 1_000_000.0),
-                (331.0, -1.0),
                 (105.0, -1.0)
             ]
         );
@@ -724,8 +719,9 @@ pub(crate) mod tests {
                 r.out.offboard_control_mode.is_some()
             );
         }
-        // 30 Hz for 3 s; 10 ms ticks round each period up to 40 ms: at least 75, at most 91.
-        assert!((75..=91).contains(&n), "{n} setpoints in 3 s");
+        // 30 Hz for 3 s on 10 ms ticks: each goes with the tick up to 8 ms before it is due, so the
+        // rate holds.
+        assert!((89..=91).contains(&n), "{n} setpoints in 3 s");
         assert!(r.out.offboard_control_mode.is_none_or(|m| m.position && !m.velocity));
     }
 

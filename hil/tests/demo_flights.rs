@@ -126,8 +126,8 @@ fn three_drones_fly_the_whole_mission() {
     for plot in ["tracks_top.png", "heights.png", "phases.png", "estimate.png"] {
         assert!(dir.path().join(plot).is_file(), "{plot}");
     }
-    // Each daemon's flight log holds the telemetry its core took, and ODOMETRY, which the daemon
-    // stops on connection, at most for that first moment.
+    // Each daemon's flight log holds the telemetry its core took: ODOMETRY, and LOCAL_POSITION_NED
+    // and ATTITUDE_QUATERNION, which the daemon stops on connection, at most for that first moment.
     let ulogs = s["ulogs"].as_array().expect("ulogs");
     assert_eq!(ulogs.len(), 3);
     for ulog in ulogs {
@@ -140,16 +140,13 @@ fn three_drones_fly_the_whole_mission() {
                 .map(|d| d.len())
                 .sum::<usize>()
         };
-        for topic in ["vehicle_local_position", "vehicle_attitude", "trajectory_setpoint"] {
+        for topic in ["vehicle_odometry", "trajectory_setpoint"] {
             assert!(count(topic) > 1000, "{}: {topic} {}", path.display(), count(topic));
         }
         assert!(count("vehicle_status") > 30, "{}: vehicle_status", path.display());
-        assert!(
-            count("vehicle_odometry") < 10,
-            "{}: vehicle_odometry {}",
-            path.display(),
-            count("vehicle_odometry")
-        );
+        for topic in ["vehicle_local_position", "vehicle_attitude"] {
+            assert!(count(topic) < 10, "{}: {topic} {}", path.display(), count(topic));
+        }
     }
     every_log_replays_identically(dir.path(), &s);
     // The same through the command line, as the contract's JSON.

@@ -98,8 +98,6 @@ fn a_lockstep_flight_flies_the_mission_and_logs_what_a_field_flight_logs() {
     let log = UlogFile::open(&out).unwrap_or_else(|e| panic!("{e}"));
     for topic in [
         "vehicle_odometry",
-        "vehicle_local_position",
-        "vehicle_attitude",
         "trajectory_setpoint",
         "vehicle_command",
         "flight_phase",
@@ -114,7 +112,7 @@ fn a_lockstep_flight_flies_the_mission_and_logs_what_a_field_flight_logs() {
         assert_eq!(instances(&log, topic), [0], "{topic}");
     }
     // Each drone tells its peers its whole attitude (their estimators place its markers with it),
-    // the autopilot's, not a yaw of 0 from LOCAL_POSITION_NED's missing heading.
+    // the autopilot's.
     for drone in 0..3u8 {
         let last = |topic: &str| -> [f64; 4] {
             let d = log.dataset(topic, drone).unwrap();
@@ -123,7 +121,7 @@ fn a_lockstep_flight_flies_the_mission_and_logs_what_a_field_flight_logs() {
             let n = w.len() - 1;
             [w[n], x[n], y[n], z[n]]
         };
-        let (sent, own) = (last("peer_status"), last("vehicle_attitude"));
+        let (sent, own) = (last("peer_status"), last("vehicle_odometry"));
         let dot: f64 = sent.iter().zip(&own).map(|(a, b)| a * b).sum();
         assert!(
             dot.abs() > 0.999,

@@ -114,3 +114,29 @@ fn odometry_lags_the_truth_by_the_configured_latency() {
         );
     }
 }
+
+#[test]
+fn odometry_with_latency_starts_where_the_drones_stand_not_at_the_origin() {
+    let mut world = hovering(0.05, false);
+    let start = world.drone(0).pos_ned_m;
+    assert!(start.norm() > 0.5, "drone 1 hovers off the origin: {start:?}");
+    let mut first = Vec::new();
+    while world.time_s() < 0.06 {
+        world.step();
+        first.extend(world.outputs_mut().odometry.drain().filter(|o| o.drone == 1));
+    }
+    assert!(!first.is_empty());
+    for o in &first {
+        let p = V3::new(
+            o.position_ned_m[0].into(),
+            o.position_ned_m[1].into(),
+            o.position_ned_m[2].into(),
+        );
+        assert!(
+            (p - start).norm() < 0.01,
+            "at {} us: {p:?}, started at {start:?}",
+            o.timestamp_us
+        );
+        assert!((o.q_wxyz.iter().map(|v| v * v).sum::<f32>() - 1.0).abs() < 1e-4);
+    }
+}

@@ -15,6 +15,7 @@ extern crate std;
 
 pub mod flight_log;
 pub mod mavlink_map;
+mod odometry;
 pub mod wire;
 pub mod xrce_serial;
 

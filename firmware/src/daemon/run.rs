@@ -16,6 +16,7 @@ use super::config::{AirborneShutdown, DaemonConfig, LogTarget, LoggingConfig};
 use super::stats::Latency;
 use super::ulog_sink::UlogSink;
 use super::{camera, gcs};
+use crate::cadence::Cadence;
 use crate::core::{Accepted, Core, GroundCommand, Inputs};
 use crate::estimation::Estimation;
 use crate::log::{Event, Level};
@@ -165,10 +166,11 @@ impl Daemon {
                 "more drones than the estimator handles: no load estimate"
             );
         }
-        let mut estimate_tick = tokio::time::interval(Duration::from_secs_f64(1.0 / cfg.estimator.publish_rate_hz));
+        // Goes out with the steps, as the core's periodic outputs do.
+        let mut estimates = Cadence::new((1e6 / cfg.estimator.publish_rate_hz) as u64);
         let mut sync_tick = tokio::time::interval(Duration::from_secs_f64(cfg.log.sync_interval_s));
         let mut watchdog_tick = tokio::time::interval(watchdog.map_or(Duration::from_secs(3600), |w| w / 2));
-        for t in [&mut estimate_tick, &mut sync_tick, &mut watchdog_tick] {
+        for t in [&mut sync_tick, &mut watchdog_tick] {
             t.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         }
 
@@ -196,12 +198,6 @@ impl Daemon {
                 Some(r) = links.mocap.recv() => self.mocap(r, &mut log),
                 Some(o) = recv_opt(&mut links.camera) => {
                     self.own_marker(o, &ap_clock, &bus, &mut estimation_inputs, &mut log).await;
-                }
-                _ = estimate_tick.tick() => {
-                    if let Some(e) = estimation.estimate(self.clock.now_us()) {
-                        self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
-                        self.publish(&bus, &e).await;
-                    }
                 }
                 _ = sync_tick.tick() => {
                     if let Err(e) = log.sync() {
@@ -270,6 +266,13 @@ impl Daemon {
             }
 
             let now_us = self.clock.now_us();
+            // From what the estimation took at earlier steps (the replay re-runs it so).
+            if estimates.take(now_us)
+                && let Some(e) = estimation.estimate(now_us)
+            {
+                self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
+                self.publish(&bus, &e).await;
+            }
             // The estimation takes what arrived at the step's time, as the core does: so the
             // log's core_step times replay it too.
             for m in estimation_inputs.drain(..) {
@@ -282,7 +285,10 @@ impl Daemon {
             let out = core.step(now_us, &inputs);
             inputs = Inputs::default();
             // At least 100 us (no busy loop), at most 100 ms (signals and shutdown are checked here).
-            wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
+            wake_us = out
+                .next_wake_us
+                .min(estimates.deadline_us())
+                .clamp(now_us + 100, now_us + 100_000);
 
             for message in out.messages() {
                 let multi_id = match message {
@@ -365,12 +371,16 @@ impl Daemon {
     ) {
         let now_us = self.clock.now_us();
         match &t {
+            // A position is what a setpoint answers.
             Telemetry::LocalPosition(p) => {
                 latency.telemetry_in(Instant::now());
                 ap_clock.saw(p.timestamp, now_us);
             }
+            Telemetry::Odometry(o) => {
+                latency.telemetry_in(Instant::now());
+                ap_clock.saw(o.timestamp, now_us);
+            }
             Telemetry::Attitude(a) => ap_clock.saw(a.timestamp, now_us),
-            Telemetry::Odometry(o) => ap_clock.saw(o.timestamp, now_us),
             Telemetry::Status(_) | Telemetry::LandDetected(_) | Telemetry::Battery(_) | Telemetry::Ack(_) => {}
         }
         let message = AnyMessage::from(t);

@@ -14,7 +14,8 @@ pub struct Latency {
 }
 
 impl Latency {
-    /// A LOCAL_POSITION_NED arrived; the first one since the last setpoint starts the clock.
+    /// A position arrived (LOCAL_POSITION_NED or ODOMETRY); the first one since the last setpoint
+    /// starts the clock.
     pub fn telemetry_in(&mut self, at: Instant) {
         self.pending.get_or_insert(at);
     }

@@ -342,8 +342,8 @@ impl Flight {
     }
 
     /// A flight log in ULog (what `slung-hil fly` writes): the load from `vehicle_mocap_odometry`,
-    /// each drone from its `vehicle_local_position` and `vehicle_attitude` instance (the drones
-    /// share one local origin, as fly's do), phases from drone 1's `flight_phase`, on a 10 Hz time
+    /// each drone from its `vehicle_odometry` instance, or else its `vehicle_local_position` and
+    /// `vehicle_attitude` ones (the drones share one local origin, as fly's do), phases from drone 1's `flight_phase`, on a 10 Hz time
     /// base like the musls logs. Nothing else is read: a log written `--with-truth` also holds the
     /// world's states, which the diagnosis must not see.
     pub fn from_ulog(log: &UlogFile, name: String) -> anyhow::Result<Self> {
@@ -356,20 +356,27 @@ impl Flight {
         let load_att = attitudes(mocap).with_context(|| format!("{name}: {MOCAP_TOPIC}"))?;
         let mut drones = Vec::new();
         for i in 0u8.. {
-            let (Some(p), Some(a)) = (
+            let context = || format!("{name}: drone {}", i + 1);
+            // The EKF's whole state from one sample where it is logged (what slungd streams), else
+            // position and attitude from their own topics (a PX4 log, an older slungd's).
+            let motion = match (
+                log.dataset("vehicle_odometry", i).filter(|o| o.len() >= 2),
                 log.dataset("vehicle_local_position", i),
                 log.dataset("vehicle_attitude", i),
-            ) else {
-                break;
+            ) {
+                (Some(o), _, _) => (
+                    positions(o, ["position[0]", "position[1]", "position[2]"]),
+                    attitudes(o),
+                ),
+                (None, Some(p), Some(a)) => (positions(p, ["x", "y", "z"]), attitudes(a)),
+                _ => break,
             };
-            let context = || format!("{name}: drone {}", i + 1);
-            drones.push((
-                positions(p, ["x", "y", "z"]).with_context(context)?,
-                attitudes(a).with_context(context)?,
-            ));
+            drones.push((motion.0.with_context(context)?, motion.1.with_context(context)?));
         }
         if drones.is_empty() {
-            anyhow::bail!("{name}: no vehicle_local_position and vehicle_attitude (the drones' motion)");
+            anyhow::bail!(
+                "{name}: neither vehicle_odometry nor vehicle_local_position with vehicle_attitude (the drones' motion)"
+            );
         }
         let phases: Vec<(u64, &'static str)> = match log.dataset("flight_phase", 0) {
             Some(d) => {

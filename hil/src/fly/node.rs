@@ -9,6 +9,7 @@
 use mavlink::MavlinkReader;
 use mavlink::dialects::common::MavMessage;
 use slung_firmware::Phase;
+use slung_firmware::cadence::Cadence;
 use slung_firmware::core::{Accepted, Core, Inputs};
 use slung_firmware::daemon::DaemonConfig;
 use slung_firmware::daemon::autopilot::{Framer, Ids, Mapper};
@@ -39,8 +40,8 @@ pub struct Node {
     wake_us: u64,
     /// Something arrived since the last step.
     pending: bool,
-    estimate_period_us: u64,
-    next_estimate_us: u64,
+    /// The estimates' schedule: they go out with steps, as slungd's do.
+    estimates: Cadence,
     steps: u64,
 }
 
@@ -65,8 +66,7 @@ impl Node {
             framer: Framer::new(ids),
             wake_us: 0,
             pending: false,
-            estimate_period_us: (1e6 / config.estimator.publish_rate_hz) as u64,
-            next_estimate_us: 0,
+            estimates: Cadence::new((1e6 / config.estimator.publish_rate_hz) as u64),
             steps: 0,
         })
     }
@@ -159,12 +159,12 @@ impl Node {
         Ok(message)
     }
 
-    /// The load estimate, at the configured rate: into the core's next step and the log.
+    /// The load estimate, at the configured rate, at a step (before it, from what the estimation
+    /// took at earlier steps): into the core's inputs and the log.
     pub fn estimate(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<LoadPoseEstimate>> {
-        if now_us < self.next_estimate_us {
+        if !self.step_due(now_us) || !self.estimates.take(now_us) {
             return Ok(None);
         }
-        self.next_estimate_us = now_us + self.estimate_period_us;
         let Some(e) = self.estimation.estimate(now_us) else {
             return Ok(None);
         };
@@ -172,10 +172,14 @@ impl Node {
         Ok(Some(e))
     }
 
+    fn step_due(&self, now_us: u64) -> bool {
+        now_us >= self.wake_us || self.pending
+    }
+
     /// Steps the core when something arrived or it asked to be woken by `now_us`: slungd's loop
     /// (which steps after every wake-up of its `select!`), on simulated time.
     pub fn step_if_due(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<Sent>> {
-        if now_us < self.wake_us && !self.pending {
+        if !self.step_due(now_us) {
             return Ok(None);
         }
         self.pending = false;
@@ -190,7 +194,10 @@ impl Node {
         let out = self.core.step(now_us, &inputs);
         self.steps += 1;
         // The daemon's bounds: no busy loop, and never more than 100 ms asleep.
-        self.wake_us = out.next_wake_us.clamp(now_us + 100, now_us + 100_000);
+        self.wake_us = out
+            .next_wake_us
+            .min(self.estimates.deadline_us())
+            .clamp(now_us + 100, now_us + 100_000);
         let mut sent = Sent::default();
         for message in out.messages() {
             log_to(log, &message, instance)?;

@@ -336,7 +336,7 @@ mod tests {
 
     #[test]
     fn a_changed_or_missing_output_is_found_at_its_step() {
-        let mut cleared = 0;
+        let (mut cleared, mut cleared_at) = (0, 0);
         let mut tamper = |i: usize, outputs: &mut Vec<AnyMessage>| {
             if i == 150 {
                 outputs.push(AnyMessage::TrajectorySetpoint(TrajectorySetpoint {
@@ -344,13 +344,14 @@ mod tests {
                     ..TrajectorySetpoint::default()
                 }));
             }
-            if i == 170 {
-                cleared = outputs.len();
+            // The first step from 170 on that says anything.
+            if i >= 170 && cleared == 0 {
+                (cleared, cleared_at) = (outputs.len(), i as u64);
                 outputs.clear();
             }
         };
         let log = written_as_the_daemon_does(&mut tamper);
-        assert!(cleared > 0, "the core had outputs at step 170 to leave out");
+        assert!(cleared > 0, "the core had outputs from step 170 on to leave out");
         let d = rerun(&log, "tampered.ulg", &mut |_| {}).expect("re-runs").differences;
         let setpoints = &d.channels["trajectory_setpoint"];
         assert_eq!(setpoints.first_mismatch_us, Some(1_000 + 150 * 20_000), "{setpoints:?}");
@@ -360,7 +361,7 @@ mod tests {
         let late = d.channels.values().filter_map(|c| c.first_mismatch_us).max();
         assert_eq!(
             late,
-            Some(1_000 + 170 * 20_000),
+            Some(1_000 + cleared_at * 20_000),
             "the emptied step shows on another channel"
         );
     }

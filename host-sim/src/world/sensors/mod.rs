@@ -101,6 +101,8 @@ pub struct Sensors {
     delay_steps: usize,
     history: Vec<Snapshot>,
     history_len: usize,
+    /// Whether the delay line holds states yet (see `sample`).
+    history_primed: bool,
     head: usize,
     pending: BoundedQueue<Pending>,
     extrinsics: Extrinsics,
@@ -160,6 +162,7 @@ impl Sensors {
                 history_len * drones
             ],
             history_len,
+            history_primed: false,
             head: 0,
             pending: BoundedQueue::with_capacity(cap(cfg.camera.rate_hz) * drones),
             extrinsics: Extrinsics::new(&cfg.camera),
@@ -195,8 +198,19 @@ impl Sensors {
     ) {
         if self.history_len > 0 {
             for (i, d) in drones.iter().enumerate() {
-                self.history[i * self.history_len + self.head] = Snapshot::of(d);
+                let now = Snapshot::of(d);
+                // Before the first step the drones stood where they start: the delay line begins
+                // full of that, not of the origin.
+                let slots = if self.history_primed {
+                    self.head..self.head + 1
+                } else {
+                    0..self.history_len
+                };
+                for k in slots {
+                    self.history[i * self.history_len + k] = now;
+                }
             }
+            self.history_primed = true;
         }
         if step.is_multiple_of(self.odom_every) {
             for (i, d) in drones.iter().enumerate() {
