@@ -84,57 +84,49 @@ fn usrpwd(user: &str, password: &str, dictionary: Option<&Path>) -> String {
     format!("{{ transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }} }} }}")
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn only_a_node_with_the_right_password_is_heard() {
-    let dir = scratch("usrpwd");
-    let users = dir.join("users.txt");
-    std::fs::write(&users, "drone2:right-password\n").expect("dictionary written");
-    let port = free_port();
-    let listen = vec![format!("tcp/127.0.0.1:{port}")];
-    let connect = vec![format!("tcp/127.0.0.1:{port}")];
-    let a = Bus::open(&node(
-        &dir,
-        "a",
-        &usrpwd("drone1", "a-password", Some(&users)),
-        listen,
-        vec![],
-    ))
-    .await
-    .expect("bus a");
+/// Node `a` listens on `scheme`/127.0.0.1 with the Zenoh config `a`; a node connecting with
+/// `outsider` is not heard within 3 s, one connecting with `member` is, within 20 s.
+async fn only_the_member_is_heard(test: &str, scheme: &str, a: &str, outsider: &str, member: &str) {
+    let dir = scratch(test);
+    let endpoint = vec![format!("{scheme}/127.0.0.1:{}", free_port())];
+    let a = Bus::open(&node(&dir, "a", a, endpoint.clone(), vec![]))
+        .await
+        .expect("bus a");
     let mut at_a = a.subscribe("*", "peer_status").await.expect("subscribe");
 
-    let intruder = Bus::open(&node(
-        &dir,
-        "c",
-        &usrpwd("drone2", "wrong-password", None),
-        vec![],
-        connect.clone(),
-    ))
-    .await
-    .expect("a bus opens even when its peer refuses it");
-    assert!(
-        heard(&intruder, &mut at_a, Duration::from_secs(3)).await.is_none(),
-        "a wrong password got through"
-    );
-    intruder.close().await.expect("close");
-
-    let b = Bus::open(&node(
-        &dir,
-        "b",
-        &usrpwd("drone2", "right-password", None),
-        vec![],
-        connect,
-    ))
-    .await
-    .expect("bus b");
-    let r = heard(&b, &mut at_a, Duration::from_secs(20))
+    let outsider = Bus::open(&node(&dir, "outsider", outsider, vec![], endpoint.clone()))
         .await
-        .expect("the right password is heard");
+        .expect("a bus opens even when its peer refuses it");
+    let got_through = heard(&outsider, &mut at_a, Duration::from_secs(3)).await;
+    assert!(got_through.is_none(), "{test}: the outsider was heard");
+    outsider.close().await.expect("close the outsider");
+
+    let member = Bus::open(&node(&dir, "member", member, vec![], endpoint))
+        .await
+        .expect("the member's bus");
+    let r = heard(&member, &mut at_a, Duration::from_secs(20))
+        .await
+        .unwrap_or_else(|| panic!("{test}: the member is not heard"));
     assert_eq!(r.source, "2");
     assert!(matches!(r.message, AnyMessage::PeerStatus(s) if s.drone_id == 2));
-    b.close().await.expect("close b");
+    member.close().await.expect("close the member");
     a.close().await.expect("close a");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_a_node_with_the_right_password_is_heard() {
+    let users = scratch("usrpwd-dictionary").join("users.txt");
+    std::fs::write(&users, "drone2:right-password\n").expect("dictionary written");
+    only_the_member_is_heard(
+        "usrpwd",
+        "tcp",
+        &usrpwd("drone1", "a-password", Some(&users)),
+        &usrpwd("drone2", "wrong-password", None),
+        &usrpwd("drone2", "right-password", None),
+    )
+    .await;
+    std::fs::remove_dir_all(users.parent().expect("in its directory")).ok();
 }
 
 fn mutual_tls(root_ca: &str) -> String {
@@ -148,32 +140,12 @@ fn mutual_tls(root_ca: &str) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn over_mutual_tls_only_a_node_trusting_the_fleet_ca_is_heard() {
-    let dir = scratch("tls");
-    let port = free_port();
-    let listen = vec![format!("tls/127.0.0.1:{port}")];
-    let connect = vec![format!("tls/127.0.0.1:{port}")];
-    let a = Bus::open(&node(&dir, "a", &mutual_tls("ca.pem"), listen, vec![]))
-        .await
-        .expect("bus a");
-    let mut at_a = a.subscribe("*", "peer_status").await.expect("subscribe");
-
-    let stranger = Bus::open(&node(&dir, "c", &mutual_tls("other-ca.pem"), vec![], connect.clone()))
-        .await
-        .expect("a bus opens even when its peer refuses it");
-    assert!(
-        heard(&stranger, &mut at_a, Duration::from_secs(3)).await.is_none(),
-        "a node trusting another CA got through"
-    );
-    stranger.close().await.expect("close");
-
-    let b = Bus::open(&node(&dir, "b", &mutual_tls("ca.pem"), vec![], connect))
-        .await
-        .expect("bus b");
-    let r = heard(&b, &mut at_a, Duration::from_secs(20))
-        .await
-        .expect("heard over TLS");
-    assert_eq!(r.source, "2");
-    b.close().await.expect("close b");
-    a.close().await.expect("close a");
-    std::fs::remove_dir_all(&dir).ok();
+    only_the_member_is_heard(
+        "tls",
+        "tls",
+        &mutual_tls("ca.pem"),
+        &mutual_tls("other-ca.pem"),
+        &mutual_tls("ca.pem"),
+    )
+    .await;
 }
