@@ -26,6 +26,11 @@ impl Cadence {
         }
     }
 
+    /// Every `1 / rate_hz` seconds (a rate of at least 1e-6 Hz).
+    pub fn at_hz(rate_hz: f64) -> Self {
+        Self::new((1e6 / rate_hz.max(1e-6)) as u64)
+    }
+
     /// Whether the output goes out at a step at `now_us`; if it does, the schedule moves on.
     /// A late step sends one, not a burst of the ones missed.
     pub fn take(&mut self, now_us: u64) -> bool {

@@ -119,7 +119,7 @@ impl Session {
             terminated: false,
             streams_pending: true,
             stream_since_us: None,
-            setpoints: Cadence::new((1e6 / o.setpoint_rate_hz.max(1.0)) as u64),
+            setpoints: Cadence::at_hz(f64::from(o.setpoint_rate_hz.max(1.0))),
             next_heartbeat_us: 0,
             queue: Deque::new(),
             in_flight: None,

@@ -167,7 +167,7 @@ impl Daemon {
             );
         }
         // Goes out with the steps, as the core's periodic outputs do.
-        let mut estimates = Cadence::new((1e6 / cfg.estimator.publish_rate_hz) as u64);
+        let mut estimates = Cadence::at_hz(cfg.estimator.publish_rate_hz);
         let mut sync_tick = tokio::time::interval(Duration::from_secs_f64(cfg.log.sync_interval_s));
         let mut watchdog_tick = tokio::time::interval(watchdog.map_or(Duration::from_secs(3600), |w| w / 2));
         for t in [&mut sync_tick, &mut watchdog_tick] {
@@ -370,18 +370,18 @@ impl Daemon {
         log: &mut UlogSink,
     ) {
         let now_us = self.clock.now_us();
-        match &t {
-            // A position is what a setpoint answers.
-            Telemetry::LocalPosition(p) => {
-                latency.telemetry_in(Instant::now());
-                ap_clock.saw(p.timestamp, now_us);
-            }
-            Telemetry::Odometry(o) => {
-                latency.telemetry_in(Instant::now());
-                ap_clock.saw(o.timestamp, now_us);
-            }
-            Telemetry::Attitude(a) => ap_clock.saw(a.timestamp, now_us),
-            Telemetry::Status(_) | Telemetry::LandDetected(_) | Telemetry::Battery(_) | Telemetry::Ack(_) => {}
+        let stamped = match &t {
+            Telemetry::LocalPosition(p) => Some(p.timestamp),
+            Telemetry::Odometry(o) => Some(o.timestamp),
+            Telemetry::Attitude(a) => Some(a.timestamp),
+            Telemetry::Status(_) | Telemetry::LandDetected(_) | Telemetry::Battery(_) | Telemetry::Ack(_) => None,
+        };
+        if let Some(autopilot_us) = stamped {
+            ap_clock.saw(autopilot_us, now_us);
+        }
+        // A position is what a setpoint answers.
+        if matches!(t, Telemetry::LocalPosition(_) | Telemetry::Odometry(_)) {
+            latency.telemetry_in(Instant::now());
         }
         let message = AnyMessage::from(t);
         estimation_inputs.push(message);

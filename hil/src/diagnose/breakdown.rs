@@ -36,7 +36,8 @@ pub struct Share {
 
 /// Channel x phase shares, largest first.
 pub fn shares(flights: &[Flight], res: &Residuals) -> Vec<Share> {
-    let channels = if res.has_force_channel { 7 } else { 6 };
+    // The force channel, last in the table, only where it is scored.
+    let channels = CHANNELS.len() - usize::from(!res.has_force_channel);
     let mut sums: BTreeMap<(&'static str, usize), (f64, usize)> = BTreeMap::new();
     let mut totals = [0.0; 3];
     for r in &res.samples {

@@ -66,7 +66,7 @@ impl Node {
             framer: Framer::new(ids),
             wake_us: 0,
             pending: false,
-            estimates: Cadence::new((1e6 / config.estimator.publish_rate_hz) as u64),
+            estimates: Cadence::at_hz(config.estimator.publish_rate_hz),
             steps: 0,
         })
     }
