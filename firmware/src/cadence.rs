@@ -2,9 +2,10 @@
 //!
 //! Every wake of the daemon costs a context switch, which on a companion computer is most of
 //! what a step costs. So an output due shortly after a step that happens anyway (telemetry
-//! arrived) goes out with that step, up to a quarter period early. The deadline stays what the
-//! daemon wakes for when no such step comes, and the average rate stays exact: the schedule
-//! advances by whole periods, not from the time of sending.
+//! arrived) goes out with that step, up to half a period early: half, so that 30 Hz setpoints
+//! mostly ride on 50 Hz odometry, and two outputs are never closer than half a period. The
+//! deadline stays what the daemon wakes for when no such step comes, and the average rate stays
+//! exact: the schedule advances by whole periods, not from the time of sending.
 
 /// The schedule of one periodic output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -16,12 +17,12 @@ pub struct Cadence {
 }
 
 impl Cadence {
-    /// Every `period_us` (at least 1), at most a quarter period early; the first is due at once.
+    /// Every `period_us` (at least 1), at most half a period early; the first is due at once.
     pub fn new(period_us: u64) -> Self {
         let period_us = period_us.max(1);
         Self {
             period_us,
-            early_us: period_us / 4,
+            early_us: period_us / 2,
             next_us: 0,
         }
     }
@@ -61,11 +62,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn steps_within_a_quarter_period_send_early_and_the_rate_stays_exact() {
+    fn steps_within_half_a_period_send_early_and_the_rate_stays_exact() {
         let mut c = Cadence::new(100_000);
         assert!(c.take(5_000), "the first is due at once");
         assert_eq!(c.deadline_us(), 105_000);
-        // Telemetry steps every 20 ms: each output goes with the first one within 25 ms of due.
+        // Telemetry steps every 20 ms: each output goes with the first one within 50 ms of due.
         let mut sent: heapless::Vec<u64, 32> = heapless::Vec::new();
         for k in 1..=100u64 {
             let t = 5_000 + k * 20_000;
@@ -76,7 +77,7 @@ mod tests {
         assert_eq!(sent.len(), 20, "2 s of 10 Hz: {sent:?}");
         for (n, t) in sent.iter().enumerate() {
             let due = 105_000 + n as u64 * 100_000;
-            assert!(*t <= due && due - t <= 25_000, "sent at {t}, due {due}");
+            assert!(*t <= due && due - t <= 50_000, "sent at {t}, due {due}");
         }
     }
 
@@ -84,7 +85,7 @@ mod tests {
     fn a_late_step_sends_one_and_restarts_the_schedule_from_there() {
         let mut c = Cadence::new(100_000);
         assert!(c.take(0));
-        assert!(!c.take(70_000), "30 ms early is too early");
+        assert!(!c.take(40_000), "60 ms early is too early");
         assert!(c.take(450_000), "long overdue");
         assert!(!c.take(451_000), "no burst");
         assert_eq!(c.deadline_us(), 550_000);

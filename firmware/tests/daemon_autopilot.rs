@@ -1,5 +1,6 @@
 //! The slungd binary against a fake autopilot on UDP loopback: its HEARTBEATs and stream
-//! requests arrive with the right ids, and SIGTERM on the ground stops it with exit 0.
+//! requests arrive with the right ids, Zenoh runs on one thread, and SIGTERM on the ground stops
+//! it with exit 0.
 
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -71,6 +72,15 @@ dir = "{logs}"
         .spawn()
         .expect("slungd starts");
     (Daemon(child), dir)
+}
+
+/// The names of a process's threads.
+fn thread_names(pid: u32) -> Vec<String> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("the daemon's /proc entry");
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+        .map(|name| name.trim_end().to_string())
+        .collect()
 }
 
 fn frame(message: &MavMessage, sequence: u8) -> Vec<u8> {
@@ -167,6 +177,17 @@ async fn daemon_heartbeats_and_stream_requests_carry_our_ids() {
     assert!(
         interval_requests.contains(&32),
         "stream requests: {interval_requests:?}"
+    );
+
+    // Zenoh's runtimes all run on its `app` thread (ZENOH_RUNTIME_ONE_THREAD): none of the
+    // rx-/tx-/acc-/net- threads it starts by default.
+    let threads = thread_names(daemon.0.id());
+    assert!(threads.iter().any(|t| t.starts_with("app-")), "threads: {threads:?}");
+    assert!(
+        !threads
+            .iter()
+            .any(|t| ["rx-", "tx-", "acc-", "net-"].iter().any(|p| t.starts_with(p))),
+        "threads: {threads:?}"
     );
 
     // On the ground a SIGTERM stops the daemon at once, exit 0.

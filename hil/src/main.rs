@@ -167,6 +167,10 @@ fn replay(log: &std::path::Path, json: bool, exports: Exports, realtime: bool) -
 
 /// `slung-hil daemon --config FILE`: slungd's `run`, in a process the demo started.
 fn daemon(config: &std::path::Path) -> ExitCode {
+    if let Some((name, value)) = slung_firmware::daemon::bus::zenoh_runtime_env() {
+        // SAFETY: main has only parsed its arguments: no other thread exists to read the environment.
+        unsafe { std::env::set_var(name, value) };
+    }
     // The demo's daemons must not outlive it, whatever kills it.
     let _ = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM);
     if nix::unistd::getppid() == nix::unistd::Pid::from_raw(1) {

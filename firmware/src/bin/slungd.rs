@@ -23,6 +23,10 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    if let Some((name, value)) = daemon::bus::zenoh_runtime_env() {
+        // SAFETY: the first thing main does: no other thread exists to read the environment.
+        unsafe { std::env::set_var(name, value) };
+    }
     let args = Args::parse();
     if let Some(path) = args.check_config {
         return match DaemonConfig::from_file(&path) {

@@ -20,6 +20,21 @@ use super::config::{BusConfig, BusMode};
 /// Messages a subscriber buffers before new ones are dropped (and counted).
 const SUBSCRIBER_QUEUE: usize = 256;
 
+/// Zenoh starts five tokio runtimes of its own, six threads, and every message handed from one
+/// to the next wakes a thread. A drone's few hundred small messages a second need one: this
+/// value of Zenoh's `ZENOH_RUNTIME` hands the other four runtimes over to its `app` runtime.
+pub const ZENOH_RUNTIME_ONE_THREAD: &str =
+    "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))";
+
+/// `(name, value)` to set in the environment before Zenoh starts, unless the user set
+/// `ZENOH_RUNTIME` already: Zenoh reads its runtime layout only from there.
+pub fn zenoh_runtime_env() -> Option<(&'static str, &'static str)> {
+    const NAME: &str = "ZENOH_RUNTIME";
+    std::env::var_os(NAME)
+        .is_none()
+        .then_some((NAME, ZENOH_RUNTIME_ONE_THREAD))
+}
+
 /// One Zenoh session with slung's key layout.
 pub struct Bus {
     session: zenoh::Session,
@@ -35,6 +50,8 @@ pub struct Received {
     /// `"1"`..`"N"` for a drone, `"gcs"` for the ground station.
     pub source: String,
     pub message: AnyMessage,
+    /// When it came off the network: a reader that takes it later can still date it.
+    pub arrived: std::time::Instant,
 }
 
 #[derive(Debug, Default)]
@@ -210,6 +227,7 @@ fn decode(prefix: &str, key: &str, type_name: &str, payload: &[u8]) -> anyhow::R
     Ok(Received {
         source: source.to_string(),
         message,
+        arrived: std::time::Instant::now(),
     })
 }
 

@@ -72,7 +72,11 @@ struct Clock(Instant);
 
 impl Clock {
     fn now_us(&self) -> u64 {
-        self.0.elapsed().as_micros() as u64 + 1
+        self.us_at(Instant::now())
+    }
+
+    fn us_at(&self, t: Instant) -> u64 {
+        t.saturating_duration_since(self.0).as_micros() as u64 + 1
     }
 
     fn instant_at(&self, t_us: u64) -> Instant {
@@ -87,15 +91,17 @@ struct Daemon {
     me: String,
 }
 
-/// Input channels.
+/// Input channels. What the core or the estimation takes wakes the daemon, as both date an input
+/// by the step that takes it; what is only logged (peers' phases, motion capture) waits for the
+/// next step.
 struct Links {
     telemetry: Receiver<Telemetry>,
     peers: Receiver<Received>,
     peer_markers: Receiver<Received>,
-    peer_phases: Receiver<Received>,
     ground: Receiver<Received>,
-    mocap: Receiver<Received>,
     camera: Option<Receiver<MarkerObservation>>,
+    peer_phases: Receiver<Received>,
+    mocap: Receiver<Received>,
 }
 
 async fn recv_opt<T>(rx: &mut Option<Receiver<T>>) -> Option<T> {
@@ -146,10 +152,10 @@ impl Daemon {
             telemetry,
             peers: bus.subscribe("*", "peer_status").await?,
             peer_markers: bus.subscribe("*", "marker_observation").await?,
-            peer_phases: bus.subscribe("*", "flight_phase").await?,
             ground: bus.subscribe("gcs", "ground_command").await?,
-            mocap: bus.subscribe(MOCAP_SOURCE, MOCAP_TOPIC).await?,
             camera,
+            peer_phases: bus.subscribe("*", "flight_phase").await?,
+            mocap: bus.subscribe(MOCAP_SOURCE, MOCAP_TOPIC).await?,
         };
         let mut sigterm = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
         let mut sigint = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
@@ -194,8 +200,6 @@ impl Daemon {
                 Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation_inputs, &mut log),
                 Some(r) = links.ground.recv() => self.ground(r, &mut inputs, &mut log),
                 Some(r) = links.peer_markers.recv() => self.peer_marker(r, &mut estimation_inputs, &mut log),
-                Some(r) = links.peer_phases.recv() => self.peer_phase(r, &mut log),
-                Some(r) = links.mocap.recv() => self.mocap(r, &mut log),
                 Some(o) = recv_opt(&mut links.camera) => {
                     self.own_marker(o, &ap_clock, &bus, &mut estimation_inputs, &mut log).await;
                 }
@@ -225,6 +229,12 @@ impl Daemon {
             }
             while let Ok(r) = links.ground.try_recv() {
                 self.ground(r, &mut inputs, &mut log);
+            }
+            while let Ok(r) = links.peer_phases.try_recv() {
+                self.peer_phase(r, &mut log);
+            }
+            while let Ok(r) = links.mocap.try_recv() {
+                self.mocap(r, &mut log);
             }
 
             if stop && stop_deadline.is_none() {
@@ -415,15 +425,15 @@ impl Daemon {
         estimation_inputs.push(r.message);
     }
 
-    /// The load's motion-capture pose, where a lab streams one: logged on arrival (stamped with
-    /// our clock, as the estimates are) so a replay can score the estimation against it. Nothing
-    /// on board uses it.
+    /// The load's motion-capture pose, where a lab streams one: logged stamped with its arrival
+    /// on our clock, as the estimates are, so a replay can score the estimation against it.
+    /// Nothing on board uses it.
     fn mocap(&self, r: Received, log: &mut UlogSink) {
         let AnyMessage::VehicleOdometry(mut o) = r.message else {
             return;
         };
-        let now_us = self.clock.now_us();
-        (o.timestamp, o.timestamp_sample) = (now_us, now_us);
+        let arrived_us = self.clock.us_at(r.arrived);
+        (o.timestamp, o.timestamp_sample) = (arrived_us, arrived_us);
         log.log_on(MOCAP_TOPIC, &AnyMessage::VehicleOdometry(o), 0);
     }
 
