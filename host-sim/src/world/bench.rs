@@ -29,14 +29,12 @@ pub struct BenchCase {
     pub cpu_realtime_factor: f64,
 }
 
-/// CPU time used by the calling thread so far, s (NaN where the OS does not say).
+/// CPU time used by the calling thread so far, s (NaN where the OS does not say). The thread's
+/// CPU clock, not getrusage: that one counts in scheduler ticks (4 ms here), a tenth of a case.
 fn thread_cpu_s() -> f64 {
-    use nix::sys::resource::{UsageWho, getrusage};
-    match getrusage(UsageWho::RUSAGE_THREAD) {
-        Ok(u) => {
-            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
-            t(u.user_time()) + t(u.system_time())
-        }
+    use nix::time::{ClockId, clock_gettime};
+    match clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID) {
+        Ok(t) => t.tv_sec() as f64 + t.tv_nsec() as f64 * 1e-9,
         Err(_) => f64::NAN,
     }
 }
