@@ -66,7 +66,8 @@ mod tests {
         let mut c = Cadence::new(100_000);
         assert!(c.take(5_000), "the first is due at once");
         assert_eq!(c.deadline_us(), 105_000);
-        // Telemetry steps every 20 ms: each output goes with the first one within 50 ms of due.
+        // Telemetry steps every 20 ms: each output goes with the first one within 50 ms of due,
+        // which is 40 ms before it (a quarter-period window would wait for the one 20 ms before).
         let mut sent: heapless::Vec<u64, 32> = heapless::Vec::new();
         for k in 1..=100u64 {
             let t = 5_000 + k * 20_000;
@@ -77,7 +78,7 @@ mod tests {
         assert_eq!(sent.len(), 20, "2 s of 10 Hz: {sent:?}");
         for (n, t) in sent.iter().enumerate() {
             let due = 105_000 + n as u64 * 100_000;
-            assert!(*t <= due && due - t <= 50_000, "sent at {t}, due {due}");
+            assert!(*t <= due && due - t == 40_000, "sent at {t}, due {due}");
         }
     }
 

@@ -147,6 +147,22 @@ fn three_drones_fly_the_whole_mission() {
         for topic in ["vehicle_local_position", "vehicle_attitude"] {
             assert!(count(topic) < 10, "{}: {topic} {}", path.display(), count(topic));
         }
+        // What the daemon only logs, taken at its next step: the ground station's 10 Hz motion
+        // capture of the load, and every drone's phases (its own and both peers').
+        let mocap = count("vehicle_mocap_odometry");
+        assert!(mocap > 300, "{}: vehicle_mocap_odometry {mocap}", path.display());
+        let phase_instances: Vec<u8> = file
+            .datasets
+            .iter()
+            .filter(|d| d.name == "flight_phase" && !d.is_empty())
+            .map(|d| d.multi_id)
+            .collect();
+        assert_eq!(
+            phase_instances.len(),
+            3,
+            "{}: flight_phase {phase_instances:?}",
+            path.display()
+        );
     }
     every_log_replays_identically(dir.path(), &s);
     // The same through the command line, as the contract's JSON.

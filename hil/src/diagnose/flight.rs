@@ -343,9 +343,9 @@ impl Flight {
 
     /// A flight log in ULog (what `slung-hil fly` writes): the load from `vehicle_mocap_odometry`,
     /// each drone from its `vehicle_odometry` instance, or else its `vehicle_local_position` and
-    /// `vehicle_attitude` ones (the drones share one local origin, as fly's do), phases from drone
-    /// 1's `flight_phase`, on a 10 Hz time base like the musls logs. Nothing else is read: a log written `--with-truth` also holds the
-    /// world's states, which the diagnosis must not see.
+    /// `vehicle_attitude` ones (the drones share one local origin, as fly's do), phases from
+    /// drone 1's `flight_phase`, on a 10 Hz time base like the musls logs. Nothing else is read: a
+    /// log written `--with-truth` also holds the world's states, which the diagnosis must not see.
     pub fn from_ulog(log: &UlogFile, name: String) -> anyhow::Result<Self> {
         let mocap = log
             .dataset(MOCAP_TOPIC, 0)
