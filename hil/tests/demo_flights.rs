@@ -56,8 +56,9 @@ fn every_log_replays_identically(out: &Path, summary: &Value) {
         let d = slung_hil::replay::rerun::rerun_file(&path, &mut |_| {})
             .expect("the log re-runs")
             .differences;
+        // About 75 steps a second (odometry and peers' status); the killed daemon flies ~13 s.
         assert!(
-            d.core_steps.unwrap_or(0) > 1000,
+            d.core_steps.unwrap_or(0) > 500,
             "{}: {:?} steps",
             path.display(),
             d.core_steps

@@ -229,7 +229,8 @@ impl TryFrom<String> for UdpEndpoint {
 #[serde(default, deny_unknown_fields)]
 pub struct LogConfig {
     pub dir: PathBuf,
-    /// fsync period; after a SIGKILL the file is readable up to the last sync.
+    /// Sync period: the file is written up to here (after a SIGKILL it reads up to the last
+    /// sync) and fsynced in the background.
     pub sync_interval_s: f64,
 }
 

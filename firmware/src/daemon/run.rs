@@ -12,10 +12,11 @@ use tokio::sync::mpsc::Receiver;
 
 use super::autopilot::{Autopilot, AutopilotClock, Ids, Telemetry};
 use super::bus::{Bus, Received};
+use super::camera::CameraSocket;
 use super::config::{AirborneShutdown, DaemonConfig, LogTarget, LoggingConfig};
+use super::gcs;
 use super::stats::Latency;
 use super::ulog_sink::UlogSink;
-use super::{camera, gcs};
 use crate::cadence::Cadence;
 use crate::core::{Accepted, Core, GroundCommand, Inputs};
 use crate::estimation::Estimation;
@@ -91,24 +92,18 @@ struct Daemon {
     me: String,
 }
 
-/// Input channels. What the core or the estimation takes wakes the daemon, as both date an input
-/// by the step that takes it; what is only logged (peers' phases, motion capture) waits for the
-/// next step.
+/// Input channels. What the core takes wakes the daemon, as it dates an input by the step that
+/// takes it. The rest waits for the next step: marker observations (the estimation places each
+/// at its capture time, whenever it is taken), and what is only logged (peers' phases, motion
+/// capture).
 struct Links {
     telemetry: Receiver<Telemetry>,
     peers: Receiver<Received>,
-    peer_markers: Receiver<Received>,
     ground: Receiver<Received>,
-    camera: Option<Receiver<MarkerObservation>>,
+    peer_markers: Receiver<Received>,
+    camera: Option<CameraSocket>,
     peer_phases: Receiver<Received>,
     mocap: Receiver<Received>,
-}
-
-async fn recv_opt<T>(rx: &mut Option<Receiver<T>>) -> Option<T> {
-    match rx {
-        Some(rx) => rx.recv().await,
-        None => std::future::pending().await,
-    }
 }
 
 impl Daemon {
@@ -145,14 +140,14 @@ impl Daemon {
             gcs::spawn(g.forward.clone(), rx, autopilot.raw_sender());
         }
         let camera = match &cfg.camera {
-            Some(c) => Some(camera::listen(c.listen.0, drone_id).await?),
+            Some(c) => Some(CameraSocket::bind(c.listen.0, drone_id)?),
             None => None,
         };
         let mut links = Links {
             telemetry,
             peers: bus.subscribe("*", "peer_status").await?,
-            peer_markers: bus.subscribe("*", "marker_observation").await?,
             ground: bus.subscribe("gcs", "ground_command").await?,
+            peer_markers: bus.subscribe("*", "marker_observation").await?,
             camera,
             peer_phases: bus.subscribe("*", "flight_phase").await?,
             mocap: bus.subscribe(MOCAP_SOURCE, MOCAP_TOPIC).await?,
@@ -199,10 +194,6 @@ impl Daemon {
                 }
                 Some(r) = links.peers.recv() => self.peer(r, &mut inputs, &mut estimation_inputs, &mut log),
                 Some(r) = links.ground.recv() => self.ground(r, &mut inputs, &mut log),
-                Some(r) = links.peer_markers.recv() => self.peer_marker(r, &mut estimation_inputs, &mut log),
-                Some(o) = recv_opt(&mut links.camera) => {
-                    self.own_marker(o, &ap_clock, &bus, &mut estimation_inputs, &mut log).await;
-                }
                 _ = sync_tick.tick() => {
                     if let Err(e) = log.sync() {
                         tracing::error!(error = %e, "flight log sync failed");
@@ -213,6 +204,8 @@ impl Daemon {
                 }
                 _ = tokio::time::sleep_until(wake.into()) => {}
             }
+            // The step's time: what waited for it is aged by the wait.
+            let now_us = self.clock.now_us();
             // Everything else already waiting goes into the same step.
             while let Ok(t) = links.telemetry.try_recv() {
                 self.telemetry(
@@ -229,6 +222,13 @@ impl Daemon {
             }
             while let Ok(r) = links.ground.try_recv() {
                 self.ground(r, &mut inputs, &mut log);
+            }
+            while let Ok(r) = links.peer_markers.try_recv() {
+                self.peer_marker(r, now_us, &mut estimation_inputs, &mut log);
+            }
+            while let Some(o) = links.camera.as_mut().and_then(CameraSocket::try_recv) {
+                self.own_marker(o, now_us, &ap_clock, &bus, &mut estimation_inputs, &mut log)
+                    .await;
             }
             while let Ok(r) = links.peer_phases.try_recv() {
                 self.peer_phase(r, &mut log);
@@ -275,20 +275,20 @@ impl Daemon {
                 }
             }
 
-            let now_us = self.clock.now_us();
-            // From what the estimation took at earlier steps (the replay re-runs it so).
-            if estimates.take(now_us)
-                && let Some(e) = estimation.estimate(now_us)
-            {
-                self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
-                self.publish(&bus, &e).await;
-            }
             // The estimation takes what arrived at the step's time, as the core does: so the
             // log's core_step times replay it too.
             for m in estimation_inputs.drain(..) {
                 if let Err(e) = estimation.take(now_us, &m) {
                     tracing::debug!(error = %e, "marker observation refused");
                 }
+            }
+            // From everything taken so far, this step's included (the replay re-runs it so: the
+            // estimate is logged after the step's inputs).
+            if estimates.take(now_us)
+                && let Some(e) = estimation.estimate(now_us)
+            {
+                self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
+                self.publish(&bus, &e).await;
             }
             // Marks which logged inputs this step read: what makes the log replayable.
             log.log(&AnyMessage::CoreStep(CoreStep { timestamp: now_us }), 0);
@@ -339,8 +339,9 @@ impl Daemon {
                 "telemetry-in to setpoint-out latency"
             );
         }
-        log.sync()?;
-        tracing::info!(path = %log.path().display(), "flight log closed");
+        let path = log.path().to_path_buf();
+        log.close()?;
+        tracing::info!(path = %path.display(), "flight log closed");
         bus.close().await?;
         Ok(())
     }
@@ -414,15 +415,20 @@ impl Daemon {
         }
     }
 
-    fn peer_marker(&self, r: Received, estimation_inputs: &mut Vec<AnyMessage>, log: &mut UlogSink) {
+    /// A peer's marker observation, taken at the step `now_us`: its age (`timestamp -
+    /// timestamp_sample`, on the peer's clock) grows by the time it waited here, so the
+    /// estimation places the capture where it was. Logged so, which the replay then takes as is.
+    fn peer_marker(&self, r: Received, now_us: u64, estimation_inputs: &mut Vec<AnyMessage>, log: &mut UlogSink) {
         if r.source == self.me {
             return;
         }
-        let AnyMessage::MarkerObservation(o) = r.message else {
+        let AnyMessage::MarkerObservation(mut o) = r.message else {
             return;
         };
-        log.log(&r.message, o.drone_id);
-        estimation_inputs.push(r.message);
+        o.timestamp += now_us.saturating_sub(self.clock.us_at(r.arrived));
+        let message = AnyMessage::MarkerObservation(o);
+        log.log(&message, o.drone_id);
+        estimation_inputs.push(message);
     }
 
     /// The load's motion-capture pose, where a lab streams one: logged stamped with its arrival
@@ -448,6 +454,7 @@ impl Daemon {
     async fn own_marker(
         &self,
         mut o: MarkerObservation,
+        now_us: u64,
         ap_clock: &AutopilotClock,
         bus: &Bus,
         estimation_inputs: &mut Vec<AnyMessage>,
@@ -455,7 +462,7 @@ impl Daemon {
     ) {
         // Its age is timestamp - timestamp_sample, both on our autopilot's clock, for the peers
         // and for our own estimation alike.
-        ap_clock.stamp_publication(&mut o, self.clock.now_us());
+        ap_clock.stamp_publication(&mut o, now_us);
         let message = AnyMessage::MarkerObservation(o);
         log.log(&message, o.drone_id);
         estimation_inputs.push(message);

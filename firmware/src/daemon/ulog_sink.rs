@@ -4,12 +4,16 @@
 //! One file per run rather than per arming: a daemon is started for a flight (systemd starts it
 //! on boot, the operator's mission is one power cycle), and the moments before arming and after
 //! disarming are the ones worth having when something went wrong. Records are buffered in memory
-//! and written whole at every sync (`[log].sync_interval_s`), then fsynced: the file only ever
-//! ends on a message boundary, so after a SIGKILL it reads up to the last sync.
+//! and written whole at every sync (`[log].sync_interval_s`): the file only ever ends on a message
+//! boundary, so after a SIGKILL it reads up to the last sync. The fsync that makes a sync survive
+//! a power cut runs on a thread of its own: on an SD card it can take hundreds of milliseconds,
+//! which the control loop must not wait for.
 
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::thread::JoinHandle;
 
 use anyhow::Context;
 use slung_proto::AnyMessage;
@@ -26,6 +30,59 @@ pub struct UlogSink {
     file: File,
     path: PathBuf,
     failed: bool,
+    fsync: Fsync,
+}
+
+/// The thread that fsyncs the file when asked; one request waits at most (more add nothing).
+struct Fsync {
+    request: Option<SyncSender<()>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Fsync {
+    fn start(file: &File, path: &Path) -> anyhow::Result<Self> {
+        let file = file
+            .try_clone()
+            .with_context(|| format!("opening flight log {} for fsync", path.display()))?;
+        let path = path.to_path_buf();
+        let (request, requests) = std::sync::mpsc::sync_channel::<()>(1);
+        let thread = std::thread::Builder::new()
+            .name("slungd-fsync".into())
+            .spawn(move || {
+                for () in requests {
+                    if let Err(e) = file.sync_data() {
+                        tracing::error!(path = %path.display(), error = %e, "flight log fsync failed");
+                    }
+                }
+            })
+            .context("starting the flight log's fsync thread")?;
+        Ok(Self {
+            request: Some(request),
+            thread: Some(thread),
+        })
+    }
+
+    fn request(&self) {
+        if let Some(r) = &self.request
+            && let Err(TrySendError::Disconnected(())) = r.try_send(())
+        {
+            tracing::error!("flight log fsync thread gone");
+        }
+    }
+
+    /// Lets the thread finish what it was asked and end.
+    fn stop(&mut self) {
+        self.request = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for UlogSink {
+    fn drop(&mut self) {
+        self.fsync.stop();
+    }
 }
 
 impl UlogSink {
@@ -43,11 +100,13 @@ impl UlogSink {
         info(&mut log, "ver_sw", env!("CARGO_PKG_VERSION"))?;
         info(&mut log, "sys_uuid", &format!("slung-drone-{drone_id}"))?;
         info(&mut log, CONFIG_INFO_KEY, config_toml)?;
+        let fsync = Fsync::start(&file, &path)?;
         let mut sink = Self {
             log,
             file,
             path,
             failed: false,
+            fsync,
         };
         sink.sync()?;
         tracing::info!(path = %sink.path.display(), "flight log opened");
@@ -79,14 +138,30 @@ impl UlogSink {
         }
     }
 
-    /// Writes what was logged since the last sync and fsyncs the file.
+    /// Writes what was logged since the last sync, whole, and has the file fsynced in the
+    /// background.
     pub fn sync(&mut self) -> anyhow::Result<()> {
+        self.write()?;
+        self.fsync.request();
+        Ok(())
+    }
+
+    /// Writes what is left and fsyncs the file before returning: the end of a run.
+    pub fn close(mut self) -> anyhow::Result<()> {
+        self.write()?;
+        self.fsync.stop();
+        self.file
+            .sync_data()
+            .with_context(|| format!("fsync of flight log {}", self.path.display()))
+    }
+
+    fn write(&mut self) -> anyhow::Result<()> {
         // Drained in place: the buffer keeps its capacity from one sync to the next.
         let bytes = self.log.sink_mut();
         if bytes.is_empty() {
             return Ok(());
         }
-        let written = self.file.write_all(bytes).and_then(|()| self.file.sync_data());
+        let written = self.file.write_all(bytes);
         bytes.clear();
         written.with_context(|| format!("writing flight log {}", self.path.display()))
     }
@@ -145,6 +220,13 @@ mod tests {
             .find(|d| d.name == "flight_phase")
             .expect("flight_phase logged");
         assert_eq!(phases.len(), 5);
+        // What is logged after the last sync is written at the close.
+        sink.log(&AnyMessage::FlightPhase(FlightPhase::default()), 0);
+        let path = sink.path().to_path_buf();
+        sink.close().expect("closed");
+        let file = UlogFile::parse(&std::fs::read(&path).expect("read back")).expect("a valid ULog");
+        let phases = file.datasets.iter().find(|d| d.name == "flight_phase").expect("logged");
+        assert_eq!(phases.len(), 6);
         std::fs::remove_dir_all(&dir).expect("clean up");
     }
 }

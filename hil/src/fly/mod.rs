@@ -295,12 +295,7 @@ impl Flight {
             let Some(i) = usize::from(obs.drone).checked_sub(1).filter(|i| *i < self.nodes.len()) else {
                 continue;
             };
-            let message = self.nodes[i].own_marker(now_us, to_proto(obs, now_us), &mut self.log)?;
-            for (j, node) in self.nodes.iter_mut().enumerate() {
-                if j != i {
-                    node.from_peer(&message);
-                }
-            }
+            self.nodes[i].own_marker(to_proto(obs, now_us));
         }
         for s in &imu {
             let sample = SensorCombined {
@@ -396,17 +391,18 @@ impl Flight {
         Ok(())
     }
 
-    /// Estimates, then every core that is due: its frames to its autopilot, its status to the
-    /// other drones (delivered at once: the LAN's latency is not modelled).
+    /// Every core that is due: its estimate to the recorder, its frames to its autopilot, its
+    /// status and marker observations to the other drones (delivered at once: the LAN's latency
+    /// is not modelled).
     fn step_cores(&mut self, now_us: u64) -> anyhow::Result<()> {
         let t_s = now_us as f64 * 1e-6;
         for i in 0..self.nodes.len() {
-            if let Some(e) = self.nodes[i].estimate(now_us, &mut self.log)? {
-                self.recorder.estimate(t_s, &e);
-            }
             let Some(sent) = self.nodes[i].step_if_due(now_us, &mut self.log)? else {
                 continue;
             };
+            if let Some(e) = &sent.estimate {
+                self.recorder.estimate(t_s, e);
+            }
             if !sent.to_autopilot.is_empty() {
                 self.peers[i].write(&sent.to_autopilot);
             }
@@ -419,11 +415,12 @@ impl Flight {
                     }
                     AnyMessage::PeerStatus(s) => self.recorder.status(t_s, s.drone_id, s.phase),
                     AnyMessage::FlightPhase(p) => self.recorder.phase_report(t_s, p.drone_id, p.phase),
+                    AnyMessage::MarkerObservation(_) => {}
                     _ => continue,
                 }
                 for (j, node) in self.nodes.iter_mut().enumerate() {
                     if j != i {
-                        node.from_peer(message);
+                        node.from_peer(now_us, message);
                     }
                 }
             }

@@ -23,8 +23,11 @@ use slung_proto::msg::{CoreStep, LoadPoseEstimate, MarkerObservation};
 pub struct Sent {
     /// MAVLink frames for the autopilot link.
     pub to_autopilot: Vec<u8>,
-    /// The step's outputs, as logged (PeerStatus and FlightPhase go to the other drones).
+    /// The step's outputs, as logged (PeerStatus, FlightPhase and this drone's marker
+    /// observations go to the other drones).
     pub messages: Vec<AnyMessage>,
+    /// The load estimate the step published, if one was due.
+    pub estimate: Option<LoadPoseEstimate>,
 }
 
 pub struct Node {
@@ -32,8 +35,11 @@ pub struct Node {
     core: Core,
     estimation: Estimation,
     inputs: Inputs,
-    /// What arrived for the estimation since the last step (see `Estimation::take`).
-    estimation_inputs: Vec<AnyMessage>,
+    /// What arrived for the estimation since the last step (see `Estimation::take`), each with
+    /// its arrival time.
+    estimation_inputs: Vec<(u64, AnyMessage)>,
+    /// What this drone's camera saw since the last step: slungd reads its camera socket at steps.
+    camera: Vec<MarkerObservation>,
     /// Also the autopilot's clock: it is handed the node's (simulated) time, as slungd's is.
     mapper: Mapper,
     framer: Framer,
@@ -62,6 +68,7 @@ impl Node {
             estimation: Estimation::new(&config.core, marker_camera.as_ref(), &config.estimator),
             inputs: Inputs::default(),
             estimation_inputs: Vec::new(),
+            camera: Vec::new(),
             mapper: Mapper::new(ids),
             framer: Framer::new(ids),
             wake_us: 0,
@@ -119,23 +126,26 @@ impl Node {
                 continue;
             };
             let message = AnyMessage::from(t);
-            self.estimation_inputs.push(message);
+            self.estimation_inputs.push((now_us, message));
             self.accept(message, log)?;
         }
         Ok(())
     }
 
-    /// A peer's PeerStatus or MarkerObservation, as the bus delivers it (the sender logged it).
-    pub fn from_peer(&mut self, message: &AnyMessage) {
+    /// A peer's PeerStatus or MarkerObservation, as the bus delivers it at `now_us` (the sender
+    /// logged it). A status wakes a step; an observation waits for the next, as in slungd.
+    pub fn from_peer(&mut self, now_us: u64, message: &AnyMessage) {
         match message {
             AnyMessage::PeerStatus(s) if s.drone_id != self.drone_id => {
-                self.estimation_inputs.push(*message);
+                self.estimation_inputs.push((now_us, *message));
                 let _ = self.inputs.accept(message, self.drone_id);
+                self.pending = true;
             }
-            AnyMessage::MarkerObservation(o) if o.drone_id != self.drone_id => self.estimation_inputs.push(*message),
-            _ => return,
+            AnyMessage::MarkerObservation(o) if o.drone_id != self.drone_id => {
+                self.estimation_inputs.push((now_us, *message));
+            }
+            _ => {}
         }
-        self.pending = true;
     }
 
     /// A ground-station command.
@@ -143,33 +153,9 @@ impl Node {
         self.accept(message, log)
     }
 
-    /// This drone's camera saw the marker: stamped with the autopilot time of publication (its age
-    /// is `timestamp - timestamp_sample`, as slungd stamps it), logged, and returned for the peers.
-    pub fn own_marker(
-        &mut self,
-        now_us: u64,
-        mut observation: MarkerObservation,
-        log: &mut FlightLog<Vec<u8>>,
-    ) -> anyhow::Result<AnyMessage> {
-        self.mapper.clock().stamp_publication(&mut observation, now_us);
-        let message = AnyMessage::MarkerObservation(observation);
-        self.log(log, &message)?;
-        self.estimation_inputs.push(message);
-        self.pending = true;
-        Ok(message)
-    }
-
-    /// The load estimate, at the configured rate, at a step (before it, from what the estimation
-    /// took at earlier steps): into the core's inputs and the log.
-    pub fn estimate(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<LoadPoseEstimate>> {
-        if !self.step_due(now_us) || !self.estimates.take(now_us) {
-            return Ok(None);
-        }
-        let Some(e) = self.estimation.estimate(now_us) else {
-            return Ok(None);
-        };
-        self.accept(AnyMessage::LoadPoseEstimate(e), log)?;
-        Ok(Some(e))
+    /// This drone's camera saw the marker: it waits in the camera's socket for the next step.
+    pub fn own_marker(&mut self, observation: MarkerObservation) {
+        self.camera.push(observation);
     }
 
     fn step_due(&self, now_us: u64) -> bool {
@@ -177,15 +163,40 @@ impl Node {
     }
 
     /// Steps the core when something arrived or it asked to be woken by `now_us`: slungd's loop
-    /// (which steps after every wake-up of its `select!`), on simulated time.
+    /// (which steps after every wake-up of its `select!`), on simulated time. As there, the
+    /// camera is read, the estimation takes what arrived, and a due estimate goes into the core's
+    /// inputs, before the core steps.
     pub fn step_if_due(&mut self, now_us: u64, log: &mut FlightLog<Vec<u8>>) -> anyhow::Result<Option<Sent>> {
         if !self.step_due(now_us) {
             return Ok(None);
         }
         self.pending = false;
-        for m in self.estimation_inputs.drain(..) {
+        let mut sent = Sent::default();
+        for mut observation in std::mem::take(&mut self.camera) {
+            // Its age is `timestamp - timestamp_sample`, stamped as slungd stamps it.
+            self.mapper.clock().stamp_publication(&mut observation, now_us);
+            let message = AnyMessage::MarkerObservation(observation);
+            self.log(log, &message)?;
+            self.estimation_inputs.push((now_us, message));
+            sent.messages.push(message);
+        }
+        for (arrived_us, mut m) in std::mem::take(&mut self.estimation_inputs) {
+            if let AnyMessage::MarkerObservation(o) = &mut m
+                && o.drone_id != self.drone_id
+            {
+                // Aged by its wait for this step, as slungd ages it; the sender logged it.
+                o.timestamp += now_us - arrived_us;
+            }
             // A refused observation changes nothing; slungd only traces it.
             let _ = self.estimation.take(now_us, &m);
+        }
+        if self.estimates.take(now_us)
+            && let Some(e) = self.estimation.estimate(now_us)
+        {
+            let message = AnyMessage::LoadPoseEstimate(e);
+            self.log(log, &message)?;
+            let _: Accepted = self.inputs.accept(&message, self.drone_id);
+            sent.estimate = Some(e);
         }
         self.log(log, &AnyMessage::CoreStep(CoreStep { timestamp: now_us }))?;
         let inputs = std::mem::take(&mut self.inputs);
@@ -198,7 +209,6 @@ impl Node {
             .next_wake_us
             .min(self.estimates.deadline_us())
             .clamp(now_us + 100, now_us + 100_000);
-        let mut sent = Sent::default();
         for message in out.messages() {
             log_to(log, &message, instance)?;
             match self.framer.output(&message) {

@@ -8,9 +8,11 @@
 //! one, are compared with what the re-run step returned, message by message and byte for byte.
 //!
 //! The estimation is re-run the same way: the daemon feeds it what arrived at each step's time
-//! ([`Estimation::take`]), so the replay does too, and each logged `load_pose_estimate` is
-//! compared with the re-run estimation's at the same time (channel `load_pose_estimate`). The core
-//! is fed the logged estimate, so a difference there does not spread to the other channels.
+//! ([`Estimation::take`]), so the replay does too. The daemon logs a step's estimate after the
+//! inputs it took, so at each logged `load_pose_estimate` the replay takes what was logged before
+//! it, at the estimate's time (the step's), and compares the re-run estimation's with it (channel
+//! `load_pose_estimate`). The core is fed the logged estimate, so a difference there does not
+//! spread to the other channels.
 //!
 //! Where the log holds the load's motion-capture pose (`vehicle_mocap_odometry`, which the daemon
 //! logs when a lab streams it), the re-run estimates are also scored against it ([`score`]).
@@ -107,10 +109,7 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             }
             logged.clear();
             pace(s.timestamp);
-            for m in estimation_inputs.drain(..) {
-                // A refused observation is refused in flight too: the estimates still match.
-                let _ = estimation.take(s.timestamp, &m);
-            }
+            take_all(&mut estimation, &mut estimation_inputs, s.timestamp);
             let out = core.step(s.timestamp, &inputs);
             step = Some((s.timestamp, out.messages().collect()));
             inputs = Inputs::default();
@@ -122,6 +121,7 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             logged.push(*message);
         } else {
             if let AnyMessage::LoadPoseEstimate(e) = message {
+                take_all(&mut estimation, &mut estimation_inputs, e.timestamp);
                 let rerun_estimate = estimation.estimate(e.timestamp);
                 if let Some(r) = rerun_estimate {
                     estimates.push((r, crate::demo::record::scored(phase)));
@@ -146,6 +146,14 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
         differences,
         estimator: score::score(&estimates, &log.mocap),
     })
+}
+
+/// What arrived for the estimation, taken at the step `now_us`.
+fn take_all(estimation: &mut Estimation, inputs: &mut Vec<AnyMessage>, now_us: u64) {
+    for m in inputs.drain(..) {
+        // A refused observation is refused in flight too: the estimates still match.
+        let _ = estimation.take(now_us, &m);
+    }
 }
 
 /// [`rerun`] on a file; errors name it.
