@@ -180,7 +180,7 @@ impl Node {
             self.estimation_inputs.push((now_us, message));
             sent.messages.push(message);
         }
-        for (arrived_us, mut m) in std::mem::take(&mut self.estimation_inputs) {
+        for (arrived_us, mut m) in self.estimation_inputs.drain(..) {
             if let AnyMessage::MarkerObservation(o) = &mut m
                 && o.drone_id != self.drone_id
             {
