@@ -212,6 +212,25 @@ impl Estimation {
         Ok(())
     }
 
+    /// One step, in the order the daemon, `slung-hil fly` and the replay all keep (a log replays
+    /// identically only so): what `arrived` since the last step, taken at the step's time, then
+    /// the estimate if one is `due`, from everything taken, this step's included. `refused` hears
+    /// of each marker observation the filter refused.
+    pub fn step(
+        &mut self,
+        now_us: u64,
+        arrived: impl IntoIterator<Item = AnyMessage>,
+        due: bool,
+        mut refused: impl FnMut(EstimatorError),
+    ) -> Option<ProtoEstimate> {
+        for m in arrived {
+            if let Err(e) = self.take(now_us, &m) {
+                refused(e);
+            }
+        }
+        if due { self.estimate(now_us) } else { None }
+    }
+
     /// This drone's attitude.
     fn own_attitude(&mut self, now_us: u64, q: [f32; 4]) {
         if let (Some(i), Some(q)) = (self.index(self.drone_id), quat(q)) {
@@ -324,6 +343,14 @@ impl Estimation {
             velocity_covariance: crate::estimator::LoadPoseEstimate::upper_triangle(&est.velocity_covariance),
         })
     }
+}
+
+/// A marker observation taken `waited_us` after it arrived (slungd and `fly` hold peers'
+/// observations for their next step): its age (`timestamp - timestamp_sample`) grows by the
+/// wait, so [`Estimation::take`] still places the capture where it was.
+pub fn waited(mut observation: ProtoObservation, waited_us: u64) -> ProtoObservation {
+    observation.timestamp = observation.timestamp.saturating_add(waited_us);
+    observation
 }
 
 /// Drone `slot`'s place in the load frame (T_L^di, R_L^di), in the estimator's f64.
@@ -450,6 +477,17 @@ mod tests {
 
     /// Every drone's pose as drone 1 receives it: its own autopilot's, the peers' PeerStatus.
     fn feed_poses(estimation: &mut Estimation, core: &CoreConfig, now_us: u64, load_ned_m: Vector3<f64>) {
+        feed_moving_poses(estimation, core, now_us, load_ned_m, Vector3::zeros());
+    }
+
+    /// [`feed_poses`] for a formation moving at `vel_ned_m_s`.
+    fn feed_moving_poses(
+        estimation: &mut Estimation,
+        core: &CoreConfig,
+        now_us: u64,
+        load_ned_m: Vector3<f64>,
+        vel_ned_m_s: Vector3<f64>,
+    ) {
         for slot in 0..core.drones {
             let pose = drone_pose(core, load_ned_m, slot);
             let drone_id = slot + 1;
@@ -465,6 +503,9 @@ mod tests {
                         x: pose.pos_ned_m.x as f32,
                         y: pose.pos_ned_m.y as f32,
                         z: pose.pos_ned_m.z as f32,
+                        vx: vel_ned_m_s.x as f32,
+                        vy: vel_ned_m_s.y as f32,
+                        vz: vel_ned_m_s.z as f32,
                         ..Default::default()
                     }),
                 ]
@@ -474,6 +515,7 @@ mod tests {
                     drone_id,
                     position: f3(pose.pos_ned_m),
                     q: q4(pose.q_ned_frd),
+                    velocity: f3(vel_ned_m_s),
                     ..Default::default()
                 });
                 [status, status]
@@ -542,6 +584,51 @@ mod tests {
             attitude_error < 0.5f64.to_radians(),
             "{} deg",
             attitude_error.to_degrees()
+        );
+    }
+
+    #[test]
+    fn an_observation_that_waited_for_the_step_is_placed_at_its_capture() {
+        let core = CoreConfig::default();
+        // The formation flies north at 1 m/s: a capture placed 20 ms late is 2 cm off.
+        let vel = Vector3::new(1.0, 0.0, 0.0);
+        let load_at = |t_us: u64| Vector3::new(3.0, -2.0, -1.5) + vel * (t_us as f64 * 1e-6);
+        let fed = || {
+            let mut estimation = Estimation::new(&core, Some(&camera()), &EstimatorTuning::default());
+            for k in 0..=50u64 {
+                feed_moving_poses(&mut estimation, &core, k * 20_000, load_at(k * 20_000), vel);
+            }
+            estimation
+        };
+        let (arrived_us, step_us) = (1_000_000, 1_020_000);
+        // Drone 2's camera, captured 30 ms before it was published (and arrived).
+        let observation = ProtoObservation {
+            timestamp: 5_030_000,
+            timestamp_sample: 5_000_000,
+            drone_id: 2,
+            corners_px: corners_seen(&core, load_at(arrived_us - 30_000), 1),
+            ..Default::default()
+        };
+        let marker = |o| [AnyMessage::MarkerObservation(o)];
+        let refused = |e| panic!("refused: {e:?}");
+        let position = |e: Option<ProtoEstimate>| v3(e.expect("an estimate").position);
+        let on_arrival = position(fed().step(arrived_us, marker(observation), true, refused));
+        let waited_for_the_step = fed().step(
+            step_us,
+            marker(waited(observation, step_us - arrived_us)),
+            true,
+            refused,
+        );
+        let unaged = position(fed().step(step_us, marker(observation), true, refused));
+        assert!((position(waited_for_the_step) - on_arrival).norm() < 1e-6);
+        // The filter starts at the capture, with the load where it was then.
+        assert!(
+            (on_arrival - load_at(arrived_us - 30_000)).norm() < 5e-3,
+            "{on_arrival:?}"
+        );
+        assert!(
+            (unaged - on_arrival).norm() > 0.01,
+            "without the wait the capture is placed 20 ms late: {unaged:?}"
         );
     }
 

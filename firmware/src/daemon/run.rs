@@ -19,7 +19,7 @@ use super::stats::Latency;
 use super::ulog_sink::UlogSink;
 use crate::cadence::Cadence;
 use crate::core::{Accepted, Core, GroundCommand, Inputs};
-use crate::estimation::Estimation;
+use crate::estimation::{Estimation, waited};
 use crate::log::{Event, Level};
 
 /// Where a motion-capture system publishes the load's pose on the bus: `<prefix>/mocap/vehicle_mocap_odometry`.
@@ -275,18 +275,10 @@ impl Daemon {
                 }
             }
 
-            // The estimation takes what arrived at the step's time, as the core does: so the
-            // log's core_step times replay it too.
-            for m in estimation_inputs.drain(..) {
-                if let Err(e) = estimation.take(now_us, &m) {
-                    tracing::debug!(error = %e, "marker observation refused");
-                }
-            }
-            // From everything taken so far, this step's included (the replay re-runs it so: the
-            // estimate is logged after the step's inputs).
-            if estimates.take(now_us)
-                && let Some(e) = estimation.estimate(now_us)
-            {
+            // The estimation takes what arrived at the step's time, as the core does, so the
+            // log's core_step times replay it too; the estimate is logged after those inputs.
+            let refused = |e| tracing::debug!(error = %e, "marker observation refused");
+            if let Some(e) = estimation.step(now_us, estimation_inputs.drain(..), estimates.take(now_us), refused) {
                 self.accept(AnyMessage::LoadPoseEstimate(e), &mut inputs, &mut log);
                 self.publish(&bus, &e).await;
             }
@@ -422,10 +414,10 @@ impl Daemon {
         if r.source == self.me {
             return;
         }
-        let AnyMessage::MarkerObservation(mut o) = r.message else {
+        let AnyMessage::MarkerObservation(o) = r.message else {
             return;
         };
-        o.timestamp += now_us.saturating_sub(self.clock.us_at(r.arrived));
+        let o = waited(o, now_us.saturating_sub(self.clock.us_at(r.arrived)));
         let message = AnyMessage::MarkerObservation(o);
         log.log(&message, o.drone_id);
         estimation_inputs.push(message);

@@ -13,7 +13,7 @@ use slung_firmware::cadence::Cadence;
 use slung_firmware::core::{Accepted, Core, Inputs};
 use slung_firmware::daemon::DaemonConfig;
 use slung_firmware::daemon::autopilot::{Framer, Ids, Mapper};
-use slung_firmware::estimation::Estimation;
+use slung_firmware::estimation::{Estimation, waited};
 use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
 use slung_proto::msg::{CoreStep, LoadPoseEstimate, MarkerObservation};
@@ -172,26 +172,24 @@ impl Node {
         }
         self.pending = false;
         let mut sent = Sent::default();
-        for mut observation in std::mem::take(&mut self.camera) {
+        let instance = self.instance();
+        for mut observation in self.camera.drain(..) {
             // Its age is `timestamp - timestamp_sample`, stamped as slungd stamps it.
             self.mapper.clock().stamp_publication(&mut observation, now_us);
             let message = AnyMessage::MarkerObservation(observation);
-            self.log(log, &message)?;
+            log_to(log, &message, instance)?;
             self.estimation_inputs.push((now_us, message));
             sent.messages.push(message);
         }
-        for (arrived_us, mut m) in self.estimation_inputs.drain(..) {
-            if let AnyMessage::MarkerObservation(o) = &mut m
-                && o.drone_id != self.drone_id
-            {
-                // Aged by its wait for this step, as slungd ages it; the sender logged it.
-                o.timestamp += now_us - arrived_us;
-            }
-            // A refused observation changes nothing; slungd only traces it.
-            let _ = self.estimation.take(now_us, &m);
-        }
-        if self.estimates.take(now_us)
-            && let Some(e) = self.estimation.estimate(now_us)
+        // Observations are aged by their wait for this step, as slungd ages them (the sender
+        // logged them); a refused one changes nothing, slungd only traces it.
+        let arrived = self.estimation_inputs.drain(..).map(|(arrived_us, m)| match m {
+            AnyMessage::MarkerObservation(o) => AnyMessage::MarkerObservation(waited(o, now_us - arrived_us)),
+            other => other,
+        });
+        if let Some(e) = self
+            .estimation
+            .step(now_us, arrived, self.estimates.take(now_us), |_| {})
         {
             let message = AnyMessage::LoadPoseEstimate(e);
             self.log(log, &message)?;

@@ -109,7 +109,8 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             }
             logged.clear();
             pace(s.timestamp);
-            take_all(&mut estimation, &mut estimation_inputs, s.timestamp);
+            // A refused observation is refused in flight too: the estimates still match.
+            estimation.step(s.timestamp, estimation_inputs.drain(..), false, |_| {});
             let out = core.step(s.timestamp, &inputs);
             step = Some((s.timestamp, out.messages().collect()));
             inputs = Inputs::default();
@@ -121,8 +122,8 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
             logged.push(*message);
         } else {
             if let AnyMessage::LoadPoseEstimate(e) = message {
-                take_all(&mut estimation, &mut estimation_inputs, e.timestamp);
-                let rerun_estimate = estimation.estimate(e.timestamp);
+                // The step's inputs, then its estimate, as the daemon ran them.
+                let rerun_estimate = estimation.step(e.timestamp, estimation_inputs.drain(..), true, |_| {});
                 if let Some(r) = rerun_estimate {
                     estimates.push((r, crate::demo::record::scored(phase)));
                 }
@@ -146,14 +147,6 @@ pub fn rerun(bytes: &[u8], source: &str, pace: &mut dyn FnMut(u64)) -> Result<Re
         differences,
         estimator: score::score(&estimates, &log.mocap),
     })
-}
-
-/// What arrived for the estimation, taken at the step `now_us`.
-fn take_all(estimation: &mut Estimation, inputs: &mut Vec<AnyMessage>, now_us: u64) {
-    for m in inputs.drain(..) {
-        // A refused observation is refused in flight too: the estimates still match.
-        let _ = estimation.take(now_us, &m);
-    }
 }
 
 /// [`rerun`] on a file; errors name it.
