@@ -1,17 +1,14 @@
 //! End-to-end: `slung-hil demo` with three emulated Pixhawks on pseudo-terminals and three daemon
 //! processes, the whole mission and the failure cases, judged from its `summary.json`.
 //!
-//! The flights run in real time, so they take turns (a shared lock) rather than share the CPU.
+//! The flights run in real time and use about a tenth of a core each (their own free ports, their
+//! own output folders), so they fly side by side as the test harness schedules them.
 //! The whole mission flies as the README's command does; the failure cases tension and lower at
 //! 0.25 m/s instead of the design's 0.05 m/s to stay short.
 
+use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
-use std::sync::Mutex;
-
-use serde_json::Value;
-
-static ONE_FLIGHT_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// What the failure cases add: faster tensioning and lowering.
 const QUICK: &str = "--tension-rate=0.25";
@@ -31,7 +28,6 @@ const MISSION: [&str; 9] = [
 
 /// Flies the demo with `extra` arguments; returns its summary and whether it exited 0.
 fn fly(out: &Path, extra: &[&str]) -> (Value, bool) {
-    let _turn = ONE_FLIGHT_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let status = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
         .args(["demo", "--out"])
         .arg(out)
