@@ -6,9 +6,10 @@
 //! The whole mission flies as the README's command does; the failure cases tension and lower at
 //! 0.25 m/s instead of the design's 0.05 m/s to stay short.
 
-use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
+
+use serde_json::Value;
 
 /// What the failure cases add: faster tensioning and lowering.
 const QUICK: &str = "--tension-rate=0.25";
