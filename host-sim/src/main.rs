@@ -45,6 +45,9 @@ enum Command {
     Bench {
         #[arg(long)]
         json: bool,
+        /// Run only the cases whose name contains TEXT (e.g. "taut, 1 kHz").
+        #[arg(long, value_name = "TEXT")]
+        case: Option<String>,
     },
 }
 
@@ -78,7 +81,7 @@ fn main() -> ExitCode {
             }
         }
         Command::ServeBench { json } => serve_bench(json),
-        Command::Bench { json } => bench(json),
+        Command::Bench { json, case } => bench(json, case.as_deref()),
     }
 }
 
@@ -94,10 +97,10 @@ fn serve_bench(json: bool) -> ExitCode {
         }
     };
     if json {
-        println!("{}", serde_json::json!({ "cases": cases }));
+        print_line(&serde_json::json!({ "cases": cases }).to_string());
     } else {
         for c in &cases {
-            println!(
+            let line = format!(
                 "{:<26} sim {:>6.1} s  wall {:>7.3} s  cpu {:>5.1} % of a core  {:>7.1}x real time",
                 c.name,
                 c.sim_s,
@@ -105,24 +108,43 @@ fn serve_bench(json: bool) -> ExitCode {
                 100.0 * c.cpu_fraction,
                 c.realtime_factor
             );
+            if !print_line(&line) {
+                break;
+            }
         }
     }
     ExitCode::SUCCESS
 }
 
-/// `slung-sim bench [--json]`: DESIGN.md §6, `{"cases":[{"name","cable","links","drones","dt_s",
-/// "sim_s","wall_s","realtime_factor"}]}`.
-fn bench(json: bool) -> ExitCode {
+/// `slung-sim bench [--json] [--case TEXT]`: DESIGN.md §6, `{"cases":[{"name","cable","links",
+/// "drones","dt_s","sim_s","wall_s","realtime_factor"}]}`.
+fn bench(json: bool, only: Option<&str>) -> ExitCode {
     use slung_host_sim::world::bench;
+    let specs: Vec<_> = bench::default_cases()
+        .into_iter()
+        .filter(|s| only.is_none_or(|text| s.name.contains(text)))
+        .collect();
+    if specs.is_empty() {
+        let names: Vec<_> = bench::default_cases().into_iter().map(|s| s.name).collect();
+        eprintln!(
+            "slung-sim bench: --case {:?} matches no case; the cases are: {}",
+            only.unwrap_or_default(),
+            names.join("; ")
+        );
+        return ExitCode::FAILURE;
+    }
     let mut cases = Vec::new();
-    for spec in bench::default_cases() {
+    for spec in specs {
         match bench::run_case(&spec) {
             Ok(c) => {
                 if !json {
-                    println!(
+                    let line = format!(
                         "{:<34} dt {:.4} s  sim {:>6.1} s  wall {:>7.3} s  {:>8.0}x real time",
                         c.name, c.dt_s, c.sim_s, c.wall_s, c.realtime_factor
                     );
+                    if !print_line(&line) {
+                        return ExitCode::SUCCESS;
+                    }
                 }
                 cases.push(c);
             }
@@ -133,7 +155,13 @@ fn bench(json: bool) -> ExitCode {
         }
     }
     if json {
-        println!("{}", serde_json::json!({ "cases": cases }));
+        print_line(&serde_json::json!({ "cases": cases }).to_string());
     }
     ExitCode::SUCCESS
+}
+
+/// Prints a line to stdout; false once the reader has gone (`| head`), which is no error.
+fn print_line(line: &str) -> bool {
+    use std::io::Write;
+    writeln!(std::io::stdout().lock(), "{line}").is_ok()
 }

@@ -15,6 +15,39 @@ pub(crate) fn is_zero(v: &V3) -> bool {
     v.x == 0.0 && v.y == 0.0 && v.z == 0.0
 }
 
+/// 1 / sqrt(1 + e). A step's rotation has e = |w dt / 2|^2 of 1e-6 or so, where four terms of the
+/// series are exact to the last bit (the next is below 3e-17 for |e| < 1e-4); the square root and
+/// division they replace were most of a step's latency.
+#[inline]
+fn inv_sqrt_1p(e: f64) -> f64 {
+    if e.abs() < 1e-4 {
+        1.0 + e * (-0.5 + e * (0.375 - e * 0.3125))
+    } else {
+        1.0 / (1.0 + e).sqrt()
+    }
+}
+
+/// 1 / |q (1, v)| for a unit `q`: the series above for |(1, v)|, and a Newton step for |q|, which is
+/// 1 up to rounding (so drift cannot build up).
+#[inline]
+fn inv_norm_of_product(q: &UnitQuaternion<f64>, v: &V3) -> f64 {
+    (1.5 - 0.5 * q.norm_squared()) * inv_sqrt_1p(v.norm_squared())
+}
+
+/// `q (1, v)` normalised, for a unit `q`.
+#[inline]
+fn times_unit_normalised(q: &UnitQuaternion<f64>, v: &V3) -> UnitQuaternion<f64> {
+    let dq = Quaternion::new(1.0, v.x, v.y, v.z);
+    UnitQuaternion::new_unchecked(q.into_inner() * dq * inv_norm_of_product(q, v))
+}
+
+/// `(1, v) q` normalised, for a unit `q`.
+#[inline]
+fn unit_times_normalised(v: &V3, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let dq = Quaternion::new(1.0, v.x, v.y, v.z);
+    UnitQuaternion::new_unchecked(dq * q.into_inner() * inv_norm_of_product(q, v))
+}
+
 /// A rigid body: pose in NED, attitude body (FRD) to NED, body rates in FRD.
 #[derive(Debug, Clone)]
 pub struct RigidBody {
@@ -28,13 +61,18 @@ pub struct RigidBody {
     pub held: bool,
     pub(crate) prev_pos: V3,
     pub(crate) prev_att: UnitQuaternion<f64>,
-    /// Frames at the start of the step: the constraint solve linearises there (SHAKE), which keeps
-    /// it symplectic; linearising at the corrected pose (plain PBD) bleeds energy.
+    /// Rotation at the start of the step: the constraint solve linearises there (SHAKE), which
+    /// keeps it symplectic; linearising at the corrected pose (plain PBD) bleeds energy.
     pub(crate) prev_rot: Matrix3<f64>,
-    pub(crate) prev_inv_inertia_world: Matrix3<f64>,
-    /// Rotation body to NED and world-frame inverse inertia at the predicted pose.
+    /// Rotation body to NED at the current (predicted, then corrected) pose.
     pub(crate) rot: Matrix3<f64>,
+    /// World inverse inertia at the start of the step, which serves the whole step: it only enters
+    /// linearisations and impulses, where a rotation of w dt changes nothing that matters.
     pub(crate) inv_inertia_world: Matrix3<f64>,
+    /// Inverse mass and principal inverse inertia for this step (zero when held), so the hot paths
+    /// multiply instead of dividing.
+    pub(crate) step_inv_mass: f64,
+    step_inv_inertia: V3,
     /// Accumulated this step: force in NED, torque in FRD.
     pub(crate) force_ned: V3,
     pub(crate) torque_frd: V3,
@@ -55,9 +93,10 @@ impl RigidBody {
             prev_pos: V3::zeros(),
             prev_att: UnitQuaternion::identity(),
             prev_rot: Matrix3::identity(),
-            prev_inv_inertia_world: Matrix3::zeros(),
             rot: Matrix3::identity(),
             inv_inertia_world: Matrix3::zeros(),
+            step_inv_mass: 0.0,
+            step_inv_inertia: V3::zeros(),
             force_ned: V3::zeros(),
             torque_frd: V3::zeros(),
             pending_dx: V3::zeros(),
@@ -77,21 +116,25 @@ impl RigidBody {
     /// Refreshes the rotation matrix and world inverse inertia for the current attitude.
     pub(crate) fn refresh_frames(&mut self) {
         self.rot = self.att.to_rotation_matrix().into_inner();
-        self.inv_inertia_world = self.inv_inertia_at(&self.rot);
+        self.refresh_inverses();
     }
 
-    /// World inverse inertia R diag(1/I) R^T for the rotation `rot` (zero when held).
-    fn inv_inertia_at(&self, rot: &Matrix3<f64>) -> Matrix3<f64> {
+    /// The step's inverse mass and inertia (the mass properties and `held` are public and may
+    /// change between steps), and the world inverse inertia R diag(1/I) R^T at `rot`.
+    fn refresh_inverses(&mut self) {
         if self.held {
-            return Matrix3::zeros();
+            self.step_inv_mass = 0.0;
+            self.step_inv_inertia = V3::zeros();
+            self.inv_inertia_world = Matrix3::zeros();
+            return;
         }
+        self.step_inv_mass = 1.0 / self.mass_kg;
+        self.step_inv_inertia = self.inertia_kg_m2.map(|i| 1.0 / i);
         // R diag(d) R^T with the columns of R scaled first: a fixed-size product nalgebra unrolls.
-        let scaled = Matrix3::from_columns(&[
-            rot.column(0) / self.inertia_kg_m2.x,
-            rot.column(1) / self.inertia_kg_m2.y,
-            rot.column(2) / self.inertia_kg_m2.z,
-        ]);
-        scaled * rot.transpose()
+        let rot = &self.rot;
+        let d = &self.step_inv_inertia;
+        let scaled = Matrix3::from_columns(&[rot.column(0) * d.x, rot.column(1) * d.y, rot.column(2) * d.z]);
+        self.inv_inertia_world = scaled * rot.transpose();
     }
 
     /// Free motion over `dt_s` under the accumulated force and torque plus gravity.
@@ -100,28 +143,24 @@ impl RigidBody {
         self.prev_att = self.att;
         // `rot` is kept current by every attitude change (`commit`, `refresh_frames`).
         self.prev_rot = self.rot;
-        self.prev_inv_inertia_world = self.inv_inertia_at(&self.prev_rot);
+        self.refresh_inverses();
         if self.held {
             self.vel_ned_m_s = V3::zeros();
             self.omega_frd_rad_s = V3::zeros();
         } else {
-            let acc = self.force_ned / self.mass_kg + V3::new(0.0, 0.0, gravity_m_s2);
+            let acc = self.force_ned * self.step_inv_mass + V3::new(0.0, 0.0, gravity_m_s2);
             self.vel_ned_m_s += acc * dt_s;
             let w = self.omega_frd_rad_s;
             let iw = self.inertia_kg_m2.component_mul(&w);
-            let alpha = (self.torque_frd - w.cross(&iw)).component_div(&self.inertia_kg_m2);
+            let alpha = (self.torque_frd - w.cross(&iw)).component_mul(&self.step_inv_inertia);
             self.omega_frd_rad_s += alpha * dt_s;
             self.pos_ned_m += self.vel_ned_m_s * dt_s;
             let h = self.omega_frd_rad_s * (0.5 * dt_s);
-            let dq = Quaternion::new(1.0, h.x, h.y, h.z);
-            self.att = UnitQuaternion::new_normalize(self.att.into_inner() * dq);
+            self.att = times_unit_normalised(&self.att, &h);
         }
         self.force_ned = V3::zeros();
         self.torque_frd = V3::zeros();
         self.rot = self.att.to_rotation_matrix().into_inner();
-        // The inverse inertia at the start of the step serves the whole step: it only enters
-        // linearisations and impulses, where a rotation of w dt changes nothing that matters.
-        self.inv_inertia_world = self.prev_inv_inertia_world;
     }
 
     /// Accumulates a position-level correction: translation `dx` and world rotation vector `dtheta`.
@@ -149,10 +188,8 @@ impl RigidBody {
             return;
         }
         self.pos_ned_m += self.pending_dx;
-        let d = self.pending_dtheta;
-        let q = self.att.into_inner();
-        let dq = Quaternion::new(0.0, d.x, d.y, d.z) * q * 0.5;
-        self.att = UnitQuaternion::new_normalize(q + dq);
+        // (1, theta / 2) q turns q by the small world rotation vector theta.
+        self.att = unit_times_normalised(&(self.pending_dtheta * 0.5), &self.att);
         self.rot = self.att.to_rotation_matrix().into_inner();
         self.pending_dx = V3::zeros();
         self.pending_dtheta = V3::zeros();
@@ -163,7 +200,7 @@ impl RigidBody {
         if self.held {
             return;
         }
-        self.vel_ned_m_s = (self.pos_ned_m - self.prev_pos) / dt_s;
+        self.vel_ned_m_s = (self.pos_ned_m - self.prev_pos) * (1.0 / dt_s);
         let mut dq = self.prev_att.inverse() * self.att;
         if dq.w < 0.0 {
             dq = UnitQuaternion::new_unchecked(-dq.into_inner());
@@ -184,6 +221,28 @@ impl RigidBody {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inverse_square_root_series_matches_the_exact_one_on_both_sides_of_its_switch() {
+        for e in [0.0f64, 1e-12, 1e-6, 9.99e-5, 1e-4, 1e-2, 3.0, -1e-6, -9.99e-5, -0.5] {
+            let exact = 1.0 / (1.0 + e).sqrt();
+            assert!((inv_sqrt_1p(e) - exact).abs() <= 2.0 * f64::EPSILON, "{e}");
+        }
+    }
+
+    #[test]
+    fn a_long_spin_keeps_the_attitude_a_unit_quaternion() {
+        let mut b = RigidBody::new(1.0, V3::new(0.1, 0.2, 0.3));
+        b.omega_frd_rad_s = V3::new(1.0, -2.0, 3.0);
+        b.refresh_frames();
+        for _ in 0..200_000 {
+            b.predict(0.001, 0.0);
+            b.pending_dtheta = V3::new(1e-7, 0.0, -1e-7);
+            b.commit();
+            b.finish(0.001);
+        }
+        assert!((b.att.norm() - 1.0).abs() < 1e-14, "{}", b.att.norm());
+    }
 
     #[test]
     fn free_body_keeps_its_spin_through_predict_and_finish() {

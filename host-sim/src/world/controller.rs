@@ -9,6 +9,7 @@
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::body::V3;
+use super::every::Every;
 
 /// PX4's `TrajectorySetpoint` (NED, f32, NaN = not controlled), as offboard setpoints arrive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -174,10 +175,14 @@ pub struct Controller {
     output: ControlOutput,
     dt_s: f64,
     position_dt_s: f64,
-    steps_per_position: u32,
-    steps_per_attitude: u32,
-    steps_per_rate: u32,
-    step_count: u32,
+    position_every: Every,
+    attitude_every: Every,
+    rate_every: Every,
+    rate_dt_s: f64,
+    // Fixed per controller: the filters' coefficients at their loops' rates, the yaw weight.
+    veld_alpha: f64,
+    dgyro_alpha: f64,
+    yaw_weight: f64,
 }
 
 fn finite_or(v: f32) -> Option<f64> {
@@ -189,9 +194,59 @@ fn lowpass_alpha(cutoff_hz: f64, dt_s: f64) -> f64 {
     dt_s / (rc + dt_s)
 }
 
+/// `q` scaled to unit length (one division, where nalgebra's `new_normalize` divides each part).
+fn normalised(q: Quaternion<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::new_unchecked(q * (1.0 / q.norm()))
+}
+
+/// The body z axis in NED of attitude `q` (PX4's `dcm_z`: the rotation matrix's third column).
+fn dcm_z(q: &UnitQuaternion<f64>) -> V3 {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    V3::new(
+        2.0 * (x * z + w * y),
+        2.0 * (y * z - w * x),
+        w * w - x * x - y * y + z * z,
+    )
+}
+
+/// The NED z axis in the body frame of attitude `q` (the rotation matrix's third row).
+fn world_z_in_body(q: &UnitQuaternion<f64>) -> V3 {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    V3::new(
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        w * w - x * x - y * y + z * z,
+    )
+}
+
 fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The shortest rotation taking direction `from` to `to`, as PX4's `Quaternion(src, dst)` builds it:
+/// the half-way quaternion (|from||to| + from.to, from x to) normalised, with no trigonometry; for
+/// opposite directions, a half turn about an axis perpendicular to `from`.
+fn shortest_arc(from: &V3, to: &V3) -> UnitQuaternion<f64> {
+    let cross = from.cross(to);
+    let cos = from.dot(to);
+    let q = if cross.norm() < 1e-5 && cos < 0.0 {
+        // Any axis perpendicular to `from`: its cross with the basis axis it leans on least.
+        let a = from.abs();
+        let basis = if a.x < a.y && a.x < a.z {
+            V3::x()
+        } else if a.y < a.z {
+            V3::y()
+        } else {
+            V3::z()
+        };
+        let axis = from.cross(&basis);
+        Quaternion::new(0.0, axis.x, axis.y, axis.z)
+    } else {
+        let w = cos + (from.norm_squared() * to.norm_squared()).sqrt();
+        Quaternion::new(w, cross.x, cross.y, cross.z)
+    };
+    normalised(q)
 }
 
 /// PX4 ControlMath::bodyzToAttitude: the attitude whose body z is `body_z` with the given yaw.
@@ -214,6 +269,7 @@ impl Controller {
     pub fn new(p: ControllerParams, dt_s: f64) -> Self {
         let steps = |hz: f64| ((1.0 / (hz * dt_s)).round() as u32).max(1);
         let steps_per_position = steps(p.position_rate_hz);
+        let steps_per_rate = steps(p.rate_loop_hz);
         Self {
             rate_sp: V3::zeros(),
             output: ControlOutput {
@@ -221,8 +277,9 @@ impl Controller {
                 torque: V3::zeros(),
             },
             dt_s,
-            steps_per_attitude: steps(p.attitude_rate_hz),
-            steps_per_rate: steps(p.rate_loop_hz),
+            attitude_every: Every::from_first(steps(p.attitude_rate_hz).into()),
+            rate_every: Every::from_first(steps_per_rate.into()),
+            rate_dt_s: f64::from(steps_per_rate) * dt_s,
             vel_int: V3::zeros(),
             vel_dot: V3::zeros(),
             vel_prev: None,
@@ -234,8 +291,10 @@ impl Controller {
             ang_acc: V3::zeros(),
             rate_prev: None,
             position_dt_s: f64::from(steps_per_position) * dt_s,
-            steps_per_position,
-            step_count: 0,
+            veld_alpha: lowpass_alpha(p.mpc_veld_lp_hz, f64::from(steps_per_position) * dt_s),
+            dgyro_alpha: lowpass_alpha(p.dgyro_cutoff_hz, f64::from(steps_per_rate) * dt_s),
+            yaw_weight: (p.mc_yaw_p / p.mc_roll_p).clamp(0.0, 1.0),
+            position_every: Every::from_first(steps_per_position.into()),
             p,
         }
     }
@@ -267,17 +326,15 @@ impl Controller {
 
     /// One call per world step; each loop runs at its own rate and holds its output in between.
     pub fn update(&mut self, sp: &TrajectorySetpoint, s: &ControlInput) -> ControlOutput {
-        let n = self.step_count;
-        self.step_count = self.step_count.wrapping_add(1);
-        if n.is_multiple_of(self.steps_per_position) {
+        if self.position_every.tick() {
             self.position_loop(sp, s);
         }
-        if n.is_multiple_of(self.steps_per_attitude) {
+        if self.attitude_every.tick() {
             self.rate_sp = self.attitude_loop(s);
         }
-        if n.is_multiple_of(self.steps_per_rate) {
+        if self.rate_every.tick() {
             let rate_sp = self.rate_sp;
-            self.output = self.rate_loop(&rate_sp, s, self.dt_s * f64::from(self.steps_per_rate));
+            self.output = self.rate_loop(&rate_sp, s, self.rate_dt_s);
         }
         self.output
     }
@@ -289,7 +346,7 @@ impl Controller {
         // Velocity derivative for the D term, low-passed as MPC_VELD_LP does.
         if let Some(prev) = self.vel_prev {
             let raw = (s.vel_ned_m_s - prev) / dt;
-            self.vel_dot += (raw - self.vel_dot) * lowpass_alpha(p.mpc_veld_lp_hz, dt);
+            self.vel_dot += (raw - self.vel_dot) * self.veld_alpha;
         }
         self.vel_prev = Some(s.vel_ned_m_s);
 
@@ -346,8 +403,8 @@ impl Controller {
         };
         let tilt_max = p.mpc_tiltmax_air_deg.to_radians();
         let up = V3::new(0.0, 0.0, 1.0);
-        let angle = body_z.dot(&up).clamp(-1.0, 1.0).acos();
-        if angle > tilt_max {
+        // Tilted beyond the limit: the angle to up exceeds it, i.e. its cosine is below the limit's.
+        if body_z.dot(&up) < tilt_max.cos() {
             let rot_axis = up.cross(&body_z);
             if rot_axis.norm() > 1e-9 {
                 let rot = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(rot_axis), tilt_max);
@@ -423,15 +480,15 @@ impl Controller {
         let p = &self.p;
         let q = s.att;
         let mut qd = self.att_sp;
-        let e_z = q * V3::z();
-        let e_z_d = qd * V3::z();
-        let mut qd_red = UnitQuaternion::rotation_between(&e_z, &e_z_d).unwrap_or_else(UnitQuaternion::identity);
+        let e_z = dcm_z(&q);
+        let e_z_d = dcm_z(&qd);
+        let mut qd_red = shortest_arc(&e_z, &e_z_d);
         if qd_red.i.abs() > 1.0 - 1e-5 || qd_red.j.abs() > 1.0 - 1e-5 {
             qd_red = qd;
         } else {
             qd_red *= q;
         }
-        let yaw_w = (p.mc_yaw_p / p.mc_roll_p).clamp(0.0, 1.0);
+        let yaw_w = self.yaw_weight;
         let mut q_mix = (qd_red.inverse() * qd).into_inner();
         if q_mix.w < 0.0 {
             q_mix = -q_mix;
@@ -439,7 +496,7 @@ impl Controller {
         let w = q_mix.w.clamp(-1.0, 1.0);
         let z = q_mix.k.clamp(-1.0, 1.0);
         qd = qd_red
-            * UnitQuaternion::new_normalize(Quaternion::new(
+            * normalised(Quaternion::new(
                 (yaw_w * w.acos()).cos(),
                 0.0,
                 0.0,
@@ -453,7 +510,7 @@ impl Controller {
         let gain = V3::new(p.mc_roll_p, p.mc_pitch_p, p.mc_roll_p);
         let mut rate_sp = eq.component_mul(&gain);
         // Yaw speed feed-forward about the world z axis, expressed in the body frame.
-        rate_sp += (q.inverse() * V3::z()) * self.yawspeed_ff;
+        rate_sp += world_z_in_body(&q) * self.yawspeed_ff;
         let lim = V3::new(
             p.mc_rollrate_max_deg_s.to_radians(),
             p.mc_pitchrate_max_deg_s.to_radians(),
@@ -467,8 +524,8 @@ impl Controller {
         let p = &self.p;
         let rate = s.omega_frd_rad_s;
         if let Some(prev) = self.rate_prev {
-            let raw = (rate - prev) / dt_s;
-            self.ang_acc += (raw - self.ang_acc) * lowpass_alpha(p.dgyro_cutoff_hz, dt_s);
+            let raw = (rate - prev) * (1.0 / dt_s);
+            self.ang_acc += (raw - self.ang_acc) * self.dgyro_alpha;
         }
         self.rate_prev = Some(rate);
         let err = rate_sp - rate;
@@ -479,9 +536,10 @@ impl Controller {
         if s.landed {
             self.rate_int = V3::zeros();
         } else {
+            // Less integration for large errors, as PX4 does (400 deg/s scale).
+            let inv_scale = 1.0 / 400f64.to_radians();
             for k in 0..3 {
-                // Less integration for large errors, as PX4 does (400 deg/s scale).
-                let i_factor = (1.0 - (err[k] / 400f64.to_radians()).powi(2)).clamp(0.0, 1.0);
+                let i_factor = (1.0 - (err[k] * inv_scale).powi(2)).clamp(0.0, 1.0);
                 let lim = p.rate_int_lim[k];
                 self.rate_int[k] = (self.rate_int[k] + i_factor * p.rate_i[k] * err[k] * dt_s).clamp(-lim, lim);
             }
@@ -506,6 +564,23 @@ mod tests {
             att: UnitQuaternion::identity(),
             omega_frd_rad_s: V3::zeros(),
             landed: false,
+        }
+    }
+
+    #[test]
+    fn axis_shortcuts_match_the_full_rotation() {
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.7, 2.1);
+        assert!((dcm_z(&q) - q * V3::z()).norm() < 1e-15);
+        assert!((world_z_in_body(&q) - q.inverse() * V3::z()).norm() < 1e-15);
+    }
+
+    #[test]
+    fn shortest_arc_turns_one_direction_onto_the_other_even_when_opposite() {
+        let a = V3::new(0.2, -0.3, 0.9).normalize();
+        for b in [V3::new(-0.5, 0.1, 0.4).normalize(), a, -a, V3::z(), -V3::z()] {
+            let q = shortest_arc(&a, &b);
+            assert!((q * a - b).norm() < 1e-12, "{b:?}");
+            assert!((q.norm() - 1.0).abs() < 1e-15);
         }
     }
 

@@ -64,6 +64,7 @@ pub mod cable;
 pub mod config;
 pub mod controller;
 pub mod drone;
+mod every;
 pub mod ground;
 pub mod load;
 pub mod motor;
@@ -317,7 +318,6 @@ impl World {
         self.steps += 1;
         let t_us = self.time_us();
         self.sensors.sample(
-            self.steps,
             t_us,
             &self.drones,
             &self.load,

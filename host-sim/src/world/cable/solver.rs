@@ -54,16 +54,23 @@ impl Default for Segment {
     }
 }
 
+/// One cable's lever terms at its two ends, from the linearisation.
+#[derive(Debug, Clone, Copy, Default)]
+struct Levers {
+    /// World offsets of the attachments from the drone's and the load's centres of mass.
+    r_drone: V3,
+    r_load: V3,
+    /// Single-segment cables: the drone's inverse inertia times its lever arm cross direction.
+    irn_drone: V3,
+    /// At the load: lever arm cross direction, and the load's inverse inertia times it.
+    rn_load: V3,
+    irn_load: V3,
+}
+
 /// Per-cable and per-load buffers, sized once.
 #[derive(Debug, Clone)]
 pub struct Scratch {
-    r_drone: Vec<V3>,
-    r_load: Vec<V3>,
-    /// Single-segment cables: the drone's inverse inertia times its lever arm cross direction.
-    irn_drone: Vec<V3>,
-    /// Per cable at the load: lever arm cross direction, and the load's inverse inertia times it.
-    rn_load: Vec<V3>,
-    irn_load: Vec<V3>,
+    levers: Vec<Levers>,
     base_s: Vec<f64>,
     s_mat: Vec<f64>,
     m_mat: Vec<f64>,
@@ -74,11 +81,7 @@ pub struct Scratch {
 impl Scratch {
     pub fn new(n: usize) -> Self {
         Self {
-            r_drone: vec![V3::zeros(); n],
-            r_load: vec![V3::zeros(); n],
-            irn_drone: vec![V3::zeros(); n],
-            rn_load: vec![V3::zeros(); n],
-            irn_load: vec![V3::zeros(); n],
+            levers: vec![Levers::default(); n],
             base_s: vec![0.0; n * n],
             s_mat: vec![0.0; n * n],
             m_mat: vec![0.0; n * n],
@@ -96,25 +99,32 @@ fn body_w(body: &RigidBody, inv_i: &nalgebra::Matrix3<f64>, r: &V3, dir: &V3) ->
         return 0.0;
     }
     let rn = r.cross(dir);
-    body.inv_mass() + rn.dot(&(inv_i * rn))
+    body.step_inv_mass + rn.dot(&(inv_i * rn))
 }
 
-/// Solves `A x = b` for a symmetric positive definite `A` (n x n, row-major) by Cholesky, in place.
-/// A non-positive pivot (a constraint with no mobility) gets a zero multiplier.
+/// Solves `A x = b` for a symmetric positive definite `A` (n x n, row-major) by an LDL^T
+/// factorisation in place (the strict lower triangle of `a` becomes L, `b` the forward solution).
+/// LDL^T rather than Cholesky: no square roots, so the chain of pivots is a division each, which
+/// is the solve's latency. A non-positive pivot (a constraint with no mobility) gets a zero
+/// multiplier.
 fn spd_solve(n: usize, a: &mut [f64], b: &mut [f64], x: &mut [f64]) {
+    let mut pivot = [0.0; crate::world::MAX_DRONES];
+    // Reciprocal pivots (0 for a dropped one): one division per row serves every use of it.
+    let mut inv_pivot = [0.0; crate::world::MAX_DRONES];
     for j in 0..n {
         let mut d = a[j * n + j];
         for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
+            d -= a[j * n + k] * a[j * n + k] * pivot[k];
         }
-        let d = if d > 1e-300 { d.sqrt() } else { 0.0 };
-        a[j * n + j] = d;
+        let inv_d = if d > 1e-300 { 1.0 / d } else { 0.0 };
+        pivot[j] = d;
+        inv_pivot[j] = inv_d;
         for i in j + 1..n {
             let mut s = a[i * n + j];
             for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
+                s -= a[i * n + k] * a[j * n + k] * pivot[k];
             }
-            a[i * n + j] = if d > 0.0 { s / d } else { 0.0 };
+            a[i * n + j] = s * inv_d;
         }
     }
     for i in 0..n {
@@ -122,16 +132,14 @@ fn spd_solve(n: usize, a: &mut [f64], b: &mut [f64], x: &mut [f64]) {
         for k in 0..i {
             s -= a[i * n + k] * b[k];
         }
-        let d = a[i * n + i];
-        b[i] = if d > 0.0 { s / d } else { 0.0 };
+        b[i] = s;
     }
     for i in (0..n).rev() {
-        let mut s = b[i];
+        let mut s = b[i] * inv_pivot[i];
         for k in i + 1..n {
             s -= a[k * n + i] * x[k];
         }
-        let d = a[i * n + i];
-        x[i] = if d > 0.0 { s / d } else { 0.0 };
+        x[i] = s;
     }
 }
 
@@ -178,15 +186,13 @@ fn per_cable<'a>(
 #[inline(always)]
 fn schur_base(sc: &mut Scratch, segs: &[Segment], n: usize, k: usize, load_inv_m: f64) {
     let km1 = k - 1;
-    for c in 0..n {
-        let nc = segs[c * k + km1].dir;
-        let rn1 = sc.rn_load[c];
-        for c2 in 0..n {
-            let nc2 = segs[c2 * k + km1].dir;
-            sc.base_s[c * n + c2] = if c == c2 {
+    let lasts = || segs.chunks_exact(k).map(|cable| cable[km1].dir).zip(&sc.levers);
+    for (c, (row, (nc, lev))) in sc.base_s.chunks_exact_mut(n).zip(lasts()).enumerate() {
+        for (c2, (out, (nc2, lev2))) in row.iter_mut().zip(lasts()).enumerate() {
+            *out = if c == c2 {
                 0.0
             } else {
-                load_inv_m * nc.dot(&nc2) + rn1.dot(&sc.irn_load[c2])
+                load_inv_m * nc.dot(&nc2) + lev.rn_load.dot(&lev2.irn_load)
             };
         }
     }
@@ -311,70 +317,69 @@ impl Cables {
     fn solve_single(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64, iterations: usize) {
         let n = self.n;
         let alpha_t = self.compliance / (dt_s * dt_s);
-        let load_inv_i = load.prev_inv_inertia_world;
-        let load_inv_m = load.inv_mass();
+        let load_inv_i = load.inv_inertia_world;
+        let load_inv_m = load.step_inv_mass;
+        let drones = &mut drones[..n];
+        let segs = &mut self.segs[..n];
         let sc = &mut self.scratch;
-        for (c, segs, drone, attach) in per_cable(&mut self.segs, 1, drones, &self.load_attach_frd) {
-            let seg = &mut segs[0];
-            let r_d = drone.prev_rot * self.drone_attach_frd;
-            let r_l = load.prev_rot * attach;
-            let d = (load.prev_pos + r_l) - (drone.prev_pos + r_d);
+        let (seg_len_m, drone_attach) = (self.seg_len_m, self.drone_attach_frd);
+        // The directions of all cables first: their lengths are the setup's latency, and in a loop
+        // of their own the cables' chains overlap.
+        let cables = segs.iter_mut().zip(sc.levers.iter_mut()).zip(drones.iter());
+        for (((seg, lev), drone), attach) in cables.zip(&self.load_attach_frd) {
+            lev.r_drone = drone.prev_rot * drone_attach;
+            lev.r_load = load.prev_rot * attach;
+            let d = (load.prev_pos + lev.r_load) - (drone.prev_pos + lev.r_drone);
             let len = d.norm();
             seg.lambda = 0.0;
-            if len <= 1e-9 {
-                seg.base_diag = 0.0;
-                sc.irn_drone[c] = V3::zeros();
-                sc.rn_load[c] = V3::zeros();
-                sc.irn_load[c] = V3::zeros();
-                continue;
-            }
-            let dir = d * (1.0 / len);
-            seg.dir = dir;
-            let rn_d = r_d.cross(&dir);
-            let irn_d = drone.prev_inv_inertia_world * rn_d;
-            let w_d = if drone.held {
+            // A cable of zero length has no direction, and no row in the system.
+            seg.dir = if len > 1e-9 { d * (1.0 / len) } else { V3::zeros() };
+        }
+        let cables = segs.iter_mut().zip(sc.levers.iter_mut()).zip(drones.iter());
+        for ((seg, lev), drone) in cables {
+            let dir = seg.dir;
+            let rn_d = lev.r_drone.cross(&dir);
+            let irn_d = drone.inv_inertia_world * rn_d;
+            let rn_l = lev.r_load.cross(&dir);
+            let irn_l = load_inv_i * rn_l;
+            // Held bodies have zero inverse mass and inertia, so they add no mobility.
+            seg.base_diag = if is_zero(&dir) {
                 0.0
             } else {
-                drone.inv_mass() + rn_d.dot(&irn_d)
+                drone.step_inv_mass + rn_d.dot(&irn_d) + load_inv_m + rn_l.dot(&irn_l) + alpha_t
             };
-            let rn_l = r_l.cross(&dir);
-            let irn_l = load_inv_i * rn_l;
-            let w_l = if load.held { 0.0 } else { load_inv_m + rn_l.dot(&irn_l) };
-            seg.base_diag = w_d + w_l + alpha_t;
-            sc.irn_drone[c] = irn_d;
-            sc.rn_load[c] = rn_l;
-            sc.irn_load[c] = irn_l;
+            lev.irn_drone = irn_d;
+            lev.rn_load = rn_l;
+            lev.irn_load = irn_l;
         }
         let coupled = !load.held && n > 1;
         if coupled {
-            schur_base(&mut self.scratch, &self.segs[..n], n, 1, load_inv_m);
+            schur_base(sc, segs, n, 1, load_inv_m);
         }
         let near_m = -1e-3 * self.seg_len_m;
-        let sc = &mut self.scratch;
         for _ in 0..iterations {
             // Violations at the current iterate, the active set and the right-hand side.
-            for (c, segs, drone, attach) in per_cable(&mut self.segs, 1, drones, &self.load_attach_frd) {
-                let seg = &mut segs[0];
-                let a = drone.corrected_offset(&self.drone_attach_frd).1;
+            let rows = segs.iter_mut().zip(sc.b.iter_mut()).zip(drones.iter());
+            for (((seg, rhs), drone), attach) in rows.zip(&self.load_attach_frd) {
+                let a = drone.corrected_offset(&drone_attach).1;
                 let b = load.corrected_offset(attach).1;
-                seg.stretch_m = (b - a).norm() - self.seg_len_m;
+                seg.stretch_m = (b - a).norm() - seg_len_m;
                 seg.update_active(near_m);
-                sc.b[c] = if seg.active {
+                *rhs = if seg.active {
                     -seg.stretch_m - alpha_t * seg.lambda
                 } else {
                     0.0
                 };
             }
-            let segs = &mut self.segs[..n];
             if coupled {
                 // Inactive rows are identity rows with a zero right-hand side and no coupling.
-                for c in 0..n {
-                    let active = segs[c].active;
-                    for c2 in 0..n {
-                        sc.m_mat[c * n + c2] = if c == c2 {
-                            if active { segs[c].base_diag } else { 1.0 }
-                        } else if active && segs[c2].active {
-                            sc.base_s[c * n + c2]
+                let rows = sc.m_mat.chunks_exact_mut(n).zip(sc.base_s.chunks_exact(n));
+                for (c, ((m_row, base_row), seg)) in rows.zip(segs.iter()).enumerate() {
+                    for (c2, ((m, base), seg2)) in m_row.iter_mut().zip(base_row).zip(segs.iter()).enumerate() {
+                        *m = if c == c2 {
+                            if seg.active { seg.base_diag } else { 1.0 }
+                        } else if seg.active && seg2.active {
+                            *base
                         } else {
                             0.0
                         };
@@ -388,19 +393,18 @@ impl Cables {
             }
             let mut load_dx = V3::zeros();
             let mut load_dth = V3::zeros();
-            for (c, (seg, drone)) in segs.iter_mut().zip(drones.iter_mut()).enumerate() {
-                let dl = seg.accumulate(if seg.active { sc.x[c] } else { 0.0 });
+            let cables = segs.iter_mut().zip(drones.iter_mut()).zip(sc.levers.iter().zip(&sc.x));
+            for ((seg, drone), (lev, x)) in cables {
+                let dl = seg.accumulate(if seg.active { *x } else { 0.0 });
                 if dl == 0.0 {
                     continue;
                 }
                 // The drone end is pulled along -dir, the load end along +dir.
-                if !drone.held {
-                    drone.apply_correction(&(seg.dir * (-drone.inv_mass() * dl)), &(sc.irn_drone[c] * -dl));
-                }
+                drone.apply_correction(&(seg.dir * (-drone.step_inv_mass * dl)), &(lev.irn_drone * -dl));
                 load_dx += seg.dir * (load_inv_m * dl);
-                load_dth += sc.irn_load[c] * dl;
+                load_dth += lev.irn_load * dl;
             }
-            if !load.held && (!is_zero(&load_dx) || !is_zero(&load_dth)) {
+            if !is_zero(&load_dx) || !is_zero(&load_dth) {
                 load.apply_correction(&load_dx, &load_dth);
             }
         }
@@ -411,15 +415,15 @@ impl Cables {
     /// at the current iterate.
     fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64) {
         let km1 = self.k - 1;
-        let load_inv_i = load.prev_inv_inertia_world;
-        let load_inv_m = load.inv_mass();
+        let load_inv_i = load.inv_inertia_world;
+        let load_inv_m = load.step_inv_mass;
         let sc = &mut self.scratch;
         for (c, segs, drone, load_attach) in per_cable(&mut self.segs, self.k, drones, &self.load_attach_frd) {
             let nodes = &self.p_pos[c * km1..(c + 1) * km1];
             let (r_d, mut a) = drone.corrected_offset(&self.drone_attach_frd);
             let (r_l, load_point) = load.corrected_offset(load_attach);
-            sc.r_drone[c] = r_d;
-            sc.r_load[c] = r_l;
+            sc.levers[c].r_drone = r_d;
+            sc.levers[c].r_load = r_l;
             let mut last_ok = false;
             for (s, seg) in segs.iter_mut().enumerate() {
                 let b = if s == km1 { load_point } else { nodes[s] };
@@ -430,7 +434,7 @@ impl Cables {
                     let dir = d * (1.0 / len);
                     seg.dir = dir;
                     let wa = if s == 0 {
-                        body_w(drone, &drone.prev_inv_inertia_world, &r_d, &dir)
+                        body_w(drone, &drone.inv_inertia_world, &r_d, &dir)
                     } else {
                         w_node
                     };
@@ -446,8 +450,8 @@ impl Cables {
             let last = &mut segs[km1];
             let rn = r_l.cross(&last.dir);
             let irn = load_inv_i * rn;
-            sc.rn_load[c] = rn;
-            sc.irn_load[c] = irn;
+            sc.levers[c].rn_load = rn;
+            sc.levers[c].irn_load = irn;
             if last_ok {
                 let wb = if load.held { 0.0 } else { load_inv_m + rn.dot(&irn) };
                 last.base_diag = last.base_diag + wb + alpha_t;
@@ -482,23 +486,23 @@ impl Cables {
         let km1 = k - 1;
         let mut load_dx = V3::zeros();
         let mut load_dth = V3::zeros();
-        let load_inv_i = load.prev_inv_inertia_world;
-        let load_inv_m = load.inv_mass();
+        let load_inv_i = load.inv_inertia_world;
+        let load_inv_m = load.step_inv_mass;
         let cables = self.segs.chunks_exact(k).zip(drones.iter_mut());
         for (c, (segs, drone)) in cables.enumerate() {
             let dl0 = segs[0].dlambda;
             if dl0 != 0.0 && !drone.held {
                 let g = -segs[0].dir;
-                let r = self.scratch.r_drone[c];
-                let dx = g * (drone.inv_mass() * dl0);
-                let dth = drone.prev_inv_inertia_world * r.cross(&g) * dl0;
+                let r = self.scratch.levers[c].r_drone;
+                let dx = g * (drone.step_inv_mass * dl0);
+                let dth = drone.inv_inertia_world * r.cross(&g) * dl0;
                 drone.apply_correction(&dx, &dth);
             }
             let dll = segs[km1].dlambda;
             if dll != 0.0 && !load.held {
                 let g = segs[km1].dir;
                 load_dx += g * (load_inv_m * dll);
-                load_dth += load_inv_i * self.scratch.r_load[c].cross(&g) * dll;
+                load_dth += load_inv_i * self.scratch.levers[c].r_load.cross(&g) * dll;
             }
             let nodes = &mut self.p_pos[c * km1..(c + 1) * km1];
             for (node, pair) in nodes.iter_mut().zip(segs.windows(2)) {
@@ -513,6 +517,15 @@ impl Cables {
 
     /// Implicit axial damping of elastic segments, then the tensions and end forces of the step.
     pub(crate) fn damp_and_report(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64) {
+        // Without damping every damper impulse stays at its initial zero.
+        if self.compliance > 0.0 && self.damping_ratio > 0.0 {
+            self.damp(drones, load, dt_s);
+        }
+        self.report_tensions(dt_s);
+    }
+
+    /// Implicit axial damping of elastic segments, in order from each drone to the load.
+    fn damp(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, dt_s: f64) {
         let k = self.k;
         let km1 = k - 1;
         let w_node = if k > 1 && self.node_mass_kg > 0.0 {
@@ -520,19 +533,12 @@ impl Cables {
         } else {
             0.0
         };
-        let damp = self.compliance > 0.0 && self.damping_ratio > 0.0;
         // Interior segments all see the same mobility, so their damper is the same.
         let c_of = |w: f64| 2.0 * self.damping_ratio * (1.0 / (self.compliance * w)).sqrt();
         let w_interior = w_node + w_node;
         let inv_denom_interior = 1.0 / (w_interior + 1.0 / (c_of(w_interior) * dt_s));
         let cables = self.segs.chunks_exact_mut(k).zip(drones.iter_mut());
         for (c, (segs, drone)) in cables.enumerate() {
-            if !damp {
-                for seg in segs.iter_mut() {
-                    seg.damp_impulse = 0.0;
-                }
-                continue;
-            }
             let vel = &mut self.p_vel[c * km1..(c + 1) * km1];
             let r_d = drone.rot * self.drone_attach_frd;
             let r_l = load.rot * self.load_attach_frd[c];
@@ -601,9 +607,14 @@ impl Cables {
             }
             damp_end(km1, last, drone, load, vel);
         }
-        let dt2 = dt_s * dt_s;
-        for (segs, out) in self.segs.chunks_exact(k).zip(&mut self.tensions) {
-            let t = |seg: &Segment| (-seg.lambda / dt2 - seg.damp_impulse / dt_s).max(0.0);
+    }
+
+    /// Tensions and end forces of the step, from the multipliers and damper impulses.
+    fn report_tensions(&mut self, dt_s: f64) {
+        let km1 = self.k - 1;
+        let (inv_dt, inv_dt2) = (1.0 / dt_s, 1.0 / (dt_s * dt_s));
+        for (segs, out) in self.segs.chunks_exact(self.k).zip(&mut self.tensions) {
+            let t = |seg: &Segment| (-seg.lambda * inv_dt2 - seg.damp_impulse * inv_dt).max(0.0);
             let (first, last) = (&segs[0], &segs[km1]);
             let t0 = if first.active { t(first) } else { 0.0 };
             let tl = if last.active { t(last) } else { 0.0 };
@@ -625,7 +636,7 @@ fn apply_impulse(body: &mut RigidBody, r: &V3, impulse: &V3) {
     if body.held {
         return;
     }
-    body.vel_ned_m_s += impulse * body.inv_mass();
+    body.vel_ned_m_s += impulse * body.step_inv_mass;
     let dw_world = body.inv_inertia_world * r.cross(impulse);
     body.omega_frd_rad_s += body.rot.transpose() * dw_world;
 }
@@ -643,5 +654,34 @@ mod tests {
         for (v, want) in x.iter().zip([1.0, 1.0, 1.0]) {
             assert!((v - want).abs() < 1e-12, "{x:?}");
         }
+    }
+
+    #[test]
+    fn spd_solve_recovers_the_solution_of_a_dense_system() {
+        // A = M^T M + I for a fixed M, b = A x for a known x.
+        let n = 6;
+        let m: Vec<f64> = (0..n * n).map(|i| ((i * 7 + 3) % 11) as f64 / 5.0 - 1.0).collect();
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] = (0..n).map(|k| m[k * n + i] * m[k * n + j]).sum::<f64>() + f64::from(u8::from(i == j));
+            }
+        }
+        let want: Vec<f64> = (0..n).map(|i| i as f64 - 2.5).collect();
+        let mut b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| a[i * n + j] * want[j]).sum()).collect();
+        let mut x = vec![0.0; n];
+        spd_solve(n, &mut a, &mut b, &mut x);
+        for (v, w) in x.iter().zip(&want) {
+            assert!((v - w).abs() < 1e-10, "{x:?}");
+        }
+    }
+
+    #[test]
+    fn spd_solve_gives_a_row_without_mobility_a_zero_multiplier() {
+        let mut m = vec![2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0];
+        let mut b = vec![2.0, 7.0, 8.0];
+        let mut x = vec![9.0; 3];
+        spd_solve(3, &mut m, &mut b, &mut x);
+        assert_eq!(x, vec![1.0, 0.0, 2.0]);
     }
 }

@@ -12,6 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use super::body::{RigidBody, V3};
 use super::cable::Cables;
 use super::config::SensorConfig;
+use super::every::Every;
 pub use camera::{Extrinsics, Miss};
 pub use queue::BoundedQueue;
 
@@ -94,10 +95,10 @@ struct Pending {
 #[derive(Debug, Clone)]
 pub struct Sensors {
     cfg: SensorConfig,
-    odom_every: u64,
-    imu_every: u64,
-    truth_every: u64,
-    cam_every: u64,
+    odom_every: Every,
+    imu_every: Every,
+    truth_every: Every,
+    cam_every: Every,
     delay_steps: usize,
     history: Vec<Snapshot>,
     history_len: usize,
@@ -112,11 +113,11 @@ pub struct Sensors {
     pub outputs: SensorOutputs,
 }
 
-fn every(rate_hz: f64, dt_s: f64) -> u64 {
+fn every(rate_hz: f64, dt_s: f64) -> Every {
     if rate_hz <= 0.0 {
-        u64::MAX
+        Every::never()
     } else {
-        ((1.0 / (rate_hz * dt_s)).round() as u64).max(1)
+        Every::after((1.0 / (rate_hz * dt_s)).round() as u64)
     }
 }
 
@@ -143,13 +144,13 @@ impl Sensors {
             imu_every: if cfg.load_imu {
                 every(cfg.imu_rate_hz, dt_s)
             } else {
-                u64::MAX
+                Every::never()
             },
             truth_every: every(cfg.load_truth_rate_hz, dt_s),
             cam_every: if cfg.camera.enabled {
                 every(cfg.camera.rate_hz, dt_s)
             } else {
-                u64::MAX
+                Every::never()
             },
             delay_steps,
             history: vec![
@@ -182,11 +183,10 @@ impl Sensors {
         &self.extrinsics
     }
 
-    /// Samples every sensor due at step `step` (time `t_us`, after the step).
+    /// Samples every sensor due this step (time `t_us`, after the step); called once per step.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn sample(
         &mut self,
-        step: u64,
         t_us: u64,
         drones: &[RigidBody],
         load: &RigidBody,
@@ -212,7 +212,7 @@ impl Sensors {
             }
             self.history_primed = true;
         }
-        if step.is_multiple_of(self.odom_every) {
+        if self.odom_every.tick() {
             for (i, d) in drones.iter().enumerate() {
                 let s = if self.history_len > 0 {
                     let idx = (self.head + self.history_len - self.delay_steps) % self.history_len;
@@ -224,9 +224,13 @@ impl Sensors {
             }
         }
         if self.history_len > 0 {
-            self.head = (self.head + 1) % self.history_len;
+            self.head = if self.head + 1 == self.history_len {
+                0
+            } else {
+                self.head + 1
+            };
         }
-        if step.is_multiple_of(self.imu_every) {
+        if self.imu_every.tick() {
             let sf = load.rot.transpose() * (load_acc_ned - V3::new(0.0, 0.0, gravity_m_s2));
             let (a, g) = (self.cfg.accel_noise_m_s2, self.cfg.gyro_noise_rad_s);
             let accel = V3::new(sf.x + noise(rng, a), sf.y + noise(rng, a), sf.z + noise(rng, a));
@@ -238,7 +242,7 @@ impl Sensors {
                 gyro_frd_rad_s: f32x3(&gyro),
             });
         }
-        if step.is_multiple_of(self.truth_every) {
+        if self.truth_every.tick() {
             let m = self.cfg.mocap_noise_m;
             let p = load.pos_ned_m + V3::new(noise(rng, m), noise(rng, m), noise(rng, m));
             self.outputs.load_truth.push(LoadTruthSample {
@@ -248,7 +252,7 @@ impl Sensors {
                 velocity_ned_m_s: f32x3(&load.vel_ned_m_s),
             });
         }
-        if step.is_multiple_of(self.cam_every) {
+        if self.cam_every.tick() {
             self.capture(t_us, drones, load, cables, marker_corners_frd, rng);
         }
         while let Some(p) = self.pending.front() {
