@@ -29,14 +29,49 @@ fn geometric_tensions(world: &World) -> Vec<f64> {
 
 #[test]
 fn hover_tensions_match_the_geometry_within_one_percent() {
-    let mut world = World::new(config(CableModel::Taut, 3, Start::Hover)).unwrap();
+    hover_tensions_match_the_geometry(&mut World::new(config(CableModel::Taut, 3, Start::Hover)).unwrap());
+}
+
+#[test]
+fn hover_tensions_match_the_geometry_with_cables_hooked_below_the_drones() {
+    // The cable then pulls with a lever on each drone, which its rate loop holds.
+    let mut s = Scenario::default();
+    s.world.cable = CableModel::Taut;
+    s.world.start = Start::Hover;
+    s.effects.attachment_offset_m = 0.1;
+    let mut world = World::new(WorldConfig::from_scenario(&s)).unwrap();
+    assert_eq!(world.config().drone_attach_frd_m, [0.0, 0.0, 0.1]);
+    hover_tensions_match_the_geometry(&mut world);
+    // In steady hover the rotors' torque balances the cable's about each drone's centre of mass.
+    let cfg = world.config().clone();
+    let attach = V3::from(cfg.drone_attach_frd_m);
+    for i in 0..3 {
+        let body = world.drone(i);
+        let rot = body.att.to_rotation_matrix();
+        let pull = V3::from(world.cable_tension(i).force_on_drone_ned_n);
+        let cable = rot.inverse() * (rot * attach).cross(&pull);
+        let mut rotors = V3::zeros();
+        for (w, [x, y]) in world.motor_speeds_rad_s(i).iter().zip(cfg.drone.rotor_xy_m) {
+            let thrust = cfg.thrust_scale * cfg.drone.thrust_coeff * w * w;
+            rotors += V3::new(-y * thrust, x * thrust, 0.0);
+        }
+        let (cable_xy, sum_xy) = (cable.xy().norm(), (cable + rotors).xy().norm());
+        assert!(cable_xy > 0.05, "drone {i}: the cable's lever torque is {cable_xy} N m");
+        assert!(
+            sum_xy < 0.01 * cable_xy,
+            "drone {i}: rotors {rotors:?} against cable {cable:?} N m"
+        );
+    }
+}
+
+fn hover_tensions_match_the_geometry(world: &mut World) {
     world.run_until(6.0);
     let mut mean = [0.0; 3];
     let mut geo = [0.0; 3];
     let samples = 500;
     for _ in 0..samples {
         world.step();
-        let g = geometric_tensions(&world);
+        let g = geometric_tensions(world);
         for c in 0..3 {
             mean[c] += world.cable_tension(c).load_end_n / samples as f64;
             geo[c] += g[c] / samples as f64;

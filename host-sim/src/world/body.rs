@@ -184,15 +184,15 @@ impl RigidBody {
 
     /// Folds the pending corrections into position and attitude.
     pub(crate) fn commit(&mut self) {
-        if is_zero(&self.pending_dx) && is_zero(&self.pending_dtheta) {
-            return;
-        }
         self.pos_ned_m += self.pending_dx;
-        // (1, theta / 2) q turns q by the small world rotation vector theta.
-        self.att = unit_times_normalised(&(self.pending_dtheta * 0.5), &self.att);
-        self.rot = self.att.to_rotation_matrix().into_inner();
         self.pending_dx = V3::zeros();
-        self.pending_dtheta = V3::zeros();
+        // A cable pulling through the centre of mass (the drones' default attachment) turns nothing.
+        if !is_zero(&self.pending_dtheta) {
+            // (1, theta / 2) q turns q by the small world rotation vector theta.
+            self.att = unit_times_normalised(&(self.pending_dtheta * 0.5), &self.att);
+            self.rot = self.att.to_rotation_matrix().into_inner();
+            self.pending_dtheta = V3::zeros();
+        }
     }
 
     /// Recovers velocities from the corrected motion over the step (inverse of `predict`).

@@ -6,7 +6,6 @@
 /// Fires once every `period` calls of [`Every::tick`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Every {
-    /// 0 never fires.
     period: u64,
     left: u64,
 }
@@ -31,16 +30,18 @@ impl Every {
         }
     }
 
+    /// Fires after 2^64 - 1 ticks: at 1 kHz, in 585 million years.
     pub(crate) fn never() -> Self {
-        Self { period: 0, left: 0 }
+        Self {
+            period: u64::MAX,
+            left: u64::MAX,
+        }
     }
 
     /// Whether it fires this tick.
     #[inline]
     pub(crate) fn tick(&mut self) -> bool {
-        if self.period == 0 {
-            false
-        } else if self.left == 0 {
+        if self.left == 0 {
             self.left = self.period - 1;
             true
         } else {

@@ -283,10 +283,14 @@ impl World {
             } else {
                 u.propulsion.step(None);
             }
-            let air_frd = b.rot.transpose() * (b.vel_ned_m_s - wind);
-            let (f, t) = u
-                .propulsion
-                .wrench_frd(self.cfg.thrust_scale, self.cfg.air.rotor_drag_coeff, &air_frd);
+            let rotor_drag = self.cfg.air.rotor_drag_coeff;
+            // The body-frame air velocity only enters rotor drag (an effect, off by default).
+            let air_frd = if rotor_drag > 0.0 {
+                b.rot.transpose() * (b.vel_ned_m_s - wind)
+            } else {
+                V3::zeros()
+            };
+            let (f, t) = u.propulsion.wrench_frd(self.cfg.thrust_scale, rotor_drag, &air_frd);
             b.force_ned += b.rot * f;
             b.torque_frd += t;
             u.landed = ground && u.contact.apply(b, &self.feet) > 0.0;

@@ -323,11 +323,17 @@ impl Cables {
         let segs = &mut self.segs[..n];
         let sc = &mut self.scratch;
         let (seg_len_m, drone_attach) = (self.seg_len_m, self.drone_attach_frd);
+        // Cables hooked at the drones' centres of mass (the default) have no lever on them.
+        let drone_lever = !is_zero(&drone_attach);
         // The directions of all cables first: their lengths are the setup's latency, and in a loop
         // of their own the cables' chains overlap.
         let cables = segs.iter_mut().zip(sc.levers.iter_mut()).zip(drones.iter());
         for (((seg, lev), drone), attach) in cables.zip(&self.load_attach_frd) {
-            lev.r_drone = drone.prev_rot * drone_attach;
+            lev.r_drone = if drone_lever {
+                drone.prev_rot * drone_attach
+            } else {
+                V3::zeros()
+            };
             lev.r_load = load.prev_rot * attach;
             let d = (load.prev_pos + lev.r_load) - (drone.prev_pos + lev.r_drone);
             let len = d.norm();
@@ -338,8 +344,12 @@ impl Cables {
         let cables = segs.iter_mut().zip(sc.levers.iter_mut()).zip(drones.iter());
         for ((seg, lev), drone) in cables {
             let dir = seg.dir;
-            let rn_d = lev.r_drone.cross(&dir);
-            let irn_d = drone.inv_inertia_world * rn_d;
+            let (rn_d, irn_d) = if drone_lever {
+                let rn_d = lev.r_drone.cross(&dir);
+                (rn_d, drone.inv_inertia_world * rn_d)
+            } else {
+                (V3::zeros(), V3::zeros())
+            };
             let rn_l = lev.r_load.cross(&dir);
             let irn_l = load_inv_i * rn_l;
             // Held bodies have zero inverse mass and inertia, so they add no mobility.
@@ -361,7 +371,11 @@ impl Cables {
             // Violations at the current iterate, the active set and the right-hand side.
             let rows = segs.iter_mut().zip(sc.b.iter_mut()).zip(drones.iter());
             for (((seg, rhs), drone), attach) in rows.zip(&self.load_attach_frd) {
-                let a = drone.corrected_offset(&drone_attach).1;
+                let a = if drone_lever {
+                    drone.corrected_offset(&drone_attach).1
+                } else {
+                    drone.pos_ned_m + drone.pending_dx
+                };
                 let b = load.corrected_offset(attach).1;
                 seg.stretch_m = (b - a).norm() - seg_len_m;
                 seg.update_active(near_m);
@@ -616,6 +630,7 @@ impl Cables {
         for (segs, out) in self.segs.chunks_exact(self.k).zip(&mut self.tensions) {
             let t = |seg: &Segment| (-seg.lambda * inv_dt2 - seg.damp_impulse * inv_dt).max(0.0);
             let (first, last) = (&segs[0], &segs[km1]);
+            let interior = segs.get(1..km1).unwrap_or_default();
             let t0 = if first.active { t(first) } else { 0.0 };
             let tl = if last.active { t(last) } else { 0.0 };
             let f_drone = first.dir * t0;
@@ -625,7 +640,8 @@ impl Cables {
                 load_end_n: tl,
                 force_on_drone_ned_n: [f_drone.x, f_drone.y, f_drone.z],
                 force_on_load_ned_n: [f_load.x, f_load.y, f_load.z],
-                taut: segs.iter().any(|seg| seg.active && t(seg) > 0.0),
+                // The end segments' tensions are at hand; only the interior ones remain to look at.
+                taut: t0 > 0.0 || tl > 0.0 || interior.iter().any(|seg| seg.active && t(seg) > 0.0),
             };
         }
     }
