@@ -179,10 +179,12 @@ pub struct Controller {
     attitude_every: Every,
     rate_every: Every,
     rate_dt_s: f64,
-    // Fixed per controller: the filters' coefficients at their loops' rates, the yaw weight.
+    // Fixed per controller: the filters' coefficients at their loops' rates, the yaw weight, the
+    // cosine of the tilt limit.
     veld_alpha: f64,
     dgyro_alpha: f64,
     yaw_weight: f64,
+    cos_tilt_max: f64,
 }
 
 fn finite_or(v: f32) -> Option<f64> {
@@ -249,9 +251,18 @@ fn shortest_arc(from: &V3, to: &V3) -> UnitQuaternion<f64> {
     normalised(q)
 }
 
+/// `weight` of the yaw error `q_mix`, a turn about body z (cos psi/2, 0, 0, sin psi/2) with w >= 0.
+/// PX4 writes it (cos(weight acos w), 0, 0, sin(weight asin z)); for a unit `q_mix` that is the turn
+/// by weight psi, which one atan2 and one sin_cos give (PX4's form takes four calls).
+fn share_of_yaw(q_mix: &Quaternion<f64>, weight: f64) -> UnitQuaternion<f64> {
+    let (sin, cos) = (weight * q_mix.k.atan2(q_mix.w)).sin_cos();
+    UnitQuaternion::new_unchecked(Quaternion::new(cos, 0.0, 0.0, sin))
+}
+
 /// PX4 ControlMath::bodyzToAttitude: the attitude whose body z is `body_z` with the given yaw.
 pub(crate) fn bodyz_to_attitude(body_z: &V3, yaw: f64) -> UnitQuaternion<f64> {
-    let y_c = V3::new(-yaw.sin(), yaw.cos(), 0.0);
+    let (sin, cos) = yaw.sin_cos();
+    let y_c = V3::new(-sin, cos, 0.0);
     let mut body_x = y_c.cross(body_z);
     if body_z.z < 0.0 {
         body_x = -body_x;
@@ -294,6 +305,7 @@ impl Controller {
             veld_alpha: lowpass_alpha(p.mpc_veld_lp_hz, f64::from(steps_per_position) * dt_s),
             dgyro_alpha: lowpass_alpha(p.dgyro_cutoff_hz, f64::from(steps_per_rate) * dt_s),
             yaw_weight: (p.mc_yaw_p / p.mc_roll_p).clamp(0.0, 1.0),
+            cos_tilt_max: p.mpc_tiltmax_air_deg.to_radians().cos(),
             position_every: Every::from_first(steps_per_position.into()),
             p,
         }
@@ -404,7 +416,7 @@ impl Controller {
         let tilt_max = p.mpc_tiltmax_air_deg.to_radians();
         let up = V3::new(0.0, 0.0, 1.0);
         // Tilted beyond the limit: the angle to up exceeds it, i.e. its cosine is below the limit's.
-        if body_z.dot(&up) < tilt_max.cos() {
+        if body_z.dot(&up) < self.cos_tilt_max {
             let rot_axis = up.cross(&body_z);
             if rot_axis.norm() > 1e-9 {
                 let rot = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(rot_axis), tilt_max);
@@ -493,15 +505,7 @@ impl Controller {
         if q_mix.w < 0.0 {
             q_mix = -q_mix;
         }
-        let w = q_mix.w.clamp(-1.0, 1.0);
-        let z = q_mix.k.clamp(-1.0, 1.0);
-        qd = qd_red
-            * normalised(Quaternion::new(
-                (yaw_w * w.acos()).cos(),
-                0.0,
-                0.0,
-                (yaw_w * z.asin()).sin(),
-            ));
+        qd = qd_red * share_of_yaw(&q_mix, yaw_w);
         let mut qe = (q.inverse() * qd).into_inner();
         if qe.w < 0.0 {
             qe = -qe;
@@ -564,6 +568,24 @@ mod tests {
             att: UnitQuaternion::identity(),
             omega_frd_rad_s: V3::zeros(),
             landed: false,
+        }
+    }
+
+    #[test]
+    fn share_of_yaw_is_px4s_blend() {
+        for psi in [-3.1, -1.0, 0.0, 0.4, 2.9f64] {
+            let q_mix = Quaternion::new((psi / 2.0).cos(), 0.0, 0.0, (psi / 2.0).sin());
+            let w = 0.43;
+            let px4 = normalised(Quaternion::new(
+                (w * q_mix.w.acos()).cos(),
+                0.0,
+                0.0,
+                (w * q_mix.k.asin()).sin(),
+            ));
+            assert!(
+                (share_of_yaw(&q_mix, w).into_inner() - px4.into_inner()).norm() < 1e-12,
+                "{psi}"
+            );
         }
     }
 

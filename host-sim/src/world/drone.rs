@@ -158,6 +158,8 @@ impl Propulsion {
     }
 
     /// Body force (FRD) and torque (FRD) of the rotors, with rotor drag from the body-frame air velocity.
+    // Inlined: returned through memory, the pair stalled the world step's loads of it.
+    #[inline]
     pub fn wrench_frd(&self, thrust_scale: f64, rotor_drag_coeff: f64, air_vel_frd: &V3) -> (V3, V3) {
         let p = &self.params;
         let mut force = V3::zeros();
