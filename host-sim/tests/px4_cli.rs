@@ -1,5 +1,5 @@
 //! `slung-sim serve` as a process: the vehicle lines, the pty symlinks, the lockstep control
-//! lines, SIGTERM, and clear errors for a bad `--world`.
+//! lines, SIGTERM, and clear errors for a bad `--world`; `slung-sim bench --case`.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
@@ -86,4 +86,46 @@ fn bad_world_file_is_a_clear_error() {
     let out = sim().args(["serve", "--drones", "1"]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pty-dir DIR or --udp PORT"));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bench_runs_the_chosen_case_and_names_the_cases_when_none_matches() {
+    let out = sim()
+        .args(["bench", "--json", "--case", "taut, 400 Hz"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let cases = v["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 1);
+    assert_eq!(cases[0]["name"], "3 drones, taut, 400 Hz");
+    assert_eq!(
+        (cases[0]["dt_s"].as_f64(), cases[0]["sim_s"].as_f64()),
+        (Some(0.0025), Some(60.0))
+    );
+
+    let out = sim().args(["bench", "--case", "no such case"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("\"no such case\" matches no case") && err.contains("3 drones, taut, 1 kHz"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bench_output_cut_short_by_its_reader_is_no_panic() {
+    // As `slung-sim bench | head -1` does: read one line, then close the pipe.
+    let mut child = sim()
+        .args(["bench", "--case", "taut"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    assert!(lines.next().unwrap().unwrap().contains("taut"));
+    drop(lines);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
 }
