@@ -69,8 +69,9 @@ pub struct RigidBody {
     /// World inverse inertia at the start of the step, which serves the whole step: it only enters
     /// linearisations and impulses, where a rotation of w dt changes nothing that matters.
     pub(crate) inv_inertia_world: Matrix3<f64>,
-    /// Inverse mass and principal inverse inertia for this step (zero when held), so the hot paths
-    /// multiply instead of dividing.
+    /// Inverse mass and principal inverse inertia for this step, so the hot paths multiply instead
+    /// of dividing. Zero when held, as `inv_inertia_world` is: that is how the solver and impulses
+    /// leave a held body in place.
     pub(crate) step_inv_mass: f64,
     step_inv_inertia: V3,
     /// Accumulated this step: force in NED, torque in FRD.
@@ -102,10 +103,6 @@ impl RigidBody {
             pending_dx: V3::zeros(),
             pending_dtheta: V3::zeros(),
         }
-    }
-
-    pub fn inv_mass(&self) -> f64 {
-        if self.held { 0.0 } else { 1.0 / self.mass_kg }
     }
 
     /// Point velocity of a body-fixed point at world offset `r_ned` from the centre of mass.
@@ -174,12 +171,18 @@ impl RigidBody {
         self.pending_dtheta += dtheta;
     }
 
+    /// World position of the centre of mass, with pending corrections.
+    #[inline]
+    pub(crate) fn corrected_position(&self) -> V3 {
+        self.pos_ned_m + self.pending_dx
+    }
+
     /// World offset of a body-frame point and its world position, with pending corrections.
     #[inline]
     pub(crate) fn corrected_offset(&self, point_frd: &V3) -> (V3, V3) {
         let r0 = self.rot * point_frd;
         let r = r0 + self.pending_dtheta.cross(&r0);
-        (r, self.pos_ned_m + self.pending_dx + r)
+        (r, self.corrected_position() + r)
     }
 
     /// Folds the pending corrections into position and attitude.

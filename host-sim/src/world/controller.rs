@@ -9,7 +9,7 @@
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::body::V3;
-use super::every::Every;
+use super::every::{Every, steps_per_period};
 
 /// PX4's `TrajectorySetpoint` (NED, f32, NaN = not controlled), as offboard setpoints arrive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -278,9 +278,11 @@ pub(crate) fn bodyz_to_attitude(body_z: &V3, yaw: f64) -> UnitQuaternion<f64> {
 
 impl Controller {
     pub fn new(p: ControllerParams, dt_s: f64) -> Self {
-        let steps = |hz: f64| ((1.0 / (hz * dt_s)).round() as u32).max(1);
+        let steps = |hz: f64| steps_per_period(hz, dt_s);
         let steps_per_position = steps(p.position_rate_hz);
         let steps_per_rate = steps(p.rate_loop_hz);
+        let position_dt_s = steps_per_position as f64 * dt_s;
+        let rate_dt_s = steps_per_rate as f64 * dt_s;
         Self {
             rate_sp: V3::zeros(),
             output: ControlOutput {
@@ -288,9 +290,9 @@ impl Controller {
                 torque: V3::zeros(),
             },
             dt_s,
-            attitude_every: Every::from_first(steps(p.attitude_rate_hz).into()),
-            rate_every: Every::from_first(steps_per_rate.into()),
-            rate_dt_s: f64::from(steps_per_rate) * dt_s,
+            attitude_every: Every::from_first(steps(p.attitude_rate_hz)),
+            rate_every: Every::from_first(steps_per_rate),
+            rate_dt_s,
             vel_int: V3::zeros(),
             vel_dot: V3::zeros(),
             vel_prev: None,
@@ -301,12 +303,12 @@ impl Controller {
             rate_int: V3::zeros(),
             ang_acc: V3::zeros(),
             rate_prev: None,
-            position_dt_s: f64::from(steps_per_position) * dt_s,
-            veld_alpha: lowpass_alpha(p.mpc_veld_lp_hz, f64::from(steps_per_position) * dt_s),
-            dgyro_alpha: lowpass_alpha(p.dgyro_cutoff_hz, f64::from(steps_per_rate) * dt_s),
+            position_dt_s,
+            veld_alpha: lowpass_alpha(p.mpc_veld_lp_hz, position_dt_s),
+            dgyro_alpha: lowpass_alpha(p.dgyro_cutoff_hz, rate_dt_s),
             yaw_weight: (p.mc_yaw_p / p.mc_roll_p).clamp(0.0, 1.0),
             cos_tilt_max: p.mpc_tiltmax_air_deg.to_radians().cos(),
-            position_every: Every::from_first(steps_per_position.into()),
+            position_every: Every::from_first(steps_per_position),
             p,
         }
     }
@@ -346,7 +348,7 @@ impl Controller {
         }
         if self.rate_every.tick() {
             let rate_sp = self.rate_sp;
-            self.output = self.rate_loop(&rate_sp, s, self.rate_dt_s);
+            self.output = self.rate_loop(&rate_sp, s);
         }
         self.output
     }
@@ -524,8 +526,9 @@ impl Controller {
     }
 
     /// PX4 RateControl::update: P on the error, I with a limit, D on the measured angular acceleration.
-    fn rate_loop(&mut self, rate_sp: &V3, s: &ControlInput, dt_s: f64) -> ControlOutput {
+    fn rate_loop(&mut self, rate_sp: &V3, s: &ControlInput) -> ControlOutput {
         let p = &self.p;
+        let dt_s = self.rate_dt_s;
         let rate = s.omega_frd_rad_s;
         if let Some(prev) = self.rate_prev {
             let raw = (rate - prev) * (1.0 / dt_s);

@@ -157,14 +157,13 @@ impl Propulsion {
         }
     }
 
-    /// Body force (FRD) and torque (FRD) of the rotors, with rotor drag from the body-frame air velocity.
+    /// Body force (FRD) and torque (FRD) of the rotors' thrust and reaction.
     // Inlined: returned through memory, the pair stalled the world step's loads of it.
     #[inline]
-    pub fn wrench_frd(&self, thrust_scale: f64, rotor_drag_coeff: f64, air_vel_frd: &V3) -> (V3, V3) {
+    pub fn wrench_frd(&self, thrust_scale: f64) -> (V3, V3) {
         let p = &self.params;
         let mut force = V3::zeros();
         let mut torque = V3::zeros();
-        let air_perp = V3::new(air_vel_frd.x, air_vel_frd.y, 0.0);
         for (i, m) in self.motors.iter().enumerate() {
             let w = m.speed_rad_s;
             let thrust = thrust_scale * p.thrust_coeff * w * w;
@@ -173,12 +172,15 @@ impl Propulsion {
             torque.x -= y * thrust;
             torque.y += x * thrust;
             torque.z += p.rotor_dir[i] * p.moment_coeff * thrust;
-            if rotor_drag_coeff > 0.0 {
-                // Gazebo's rotor drag: opposes the in-plane air velocity, grows with rotor speed.
-                force -= air_perp * (w * rotor_drag_coeff);
-            }
         }
         (force, torque)
+    }
+
+    /// Gazebo's rotor drag, body force (FRD) from the body-frame air velocity: each rotor opposes
+    /// the in-plane air velocity in proportion to its speed.
+    pub fn rotor_drag_frd(&self, rotor_drag_coeff: f64, air_vel_frd: &V3) -> V3 {
+        let speeds: f64 = self.motors.iter().map(|m| m.speed_rad_s).sum();
+        -V3::new(air_vel_frd.x, air_vel_frd.y, 0.0) * (rotor_drag_coeff * speeds)
     }
 }
 
@@ -206,8 +208,20 @@ mod tests {
         for _ in 0..200 {
             prop.step(Some(&out));
         }
-        let (_, tq) = prop.wrench_frd(1.0, 0.0, &V3::zeros());
+        let (_, tq) = prop.wrench_frd(1.0);
         assert!(tq.x > 0.1 && tq.y.abs() < 1e-9 && tq.z.abs() < 1e-9, "{tq:?}");
+    }
+
+    #[test]
+    fn rotor_drag_opposes_the_in_plane_air_in_proportion_to_rotor_speed() {
+        let mut prop = Propulsion::new(&DroneParams::x500(), 0.001);
+        prop.set_steady(0.25);
+        let air = V3::new(2.0, -1.0, 5.0);
+        let drag = prop.rotor_drag_frd(1e-3, &air);
+        // Four rotors at half speed (a quarter of the thrust): 4 * 500 rad/s * 1e-3 per m/s.
+        assert!((drag - V3::new(-4.0, 2.0, 0.0)).norm() < 1e-9, "{drag:?}");
+        prop.set_steady(1.0);
+        assert!((prop.rotor_drag_frd(1e-3, &air) - drag * 2.0).norm() < 1e-9);
     }
 
     #[test]

@@ -3,6 +3,11 @@
 //! A countdown rather than `step % N`: the integer division per step showed in profiles of the
 //! world step (several per drone), and a countdown never jumps phase when a counter wraps.
 
+/// World steps of `dt_s` per period of a loop or sensor at `rate_hz`, nearest, at least one.
+pub(crate) fn steps_per_period(rate_hz: f64, dt_s: f64) -> u64 {
+    ((1.0 / (rate_hz * dt_s)).round() as u64).max(1)
+}
+
 /// Fires once every `period` calls of [`Every::tick`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Every {
@@ -69,6 +74,14 @@ mod tests {
     fn after_fires_on_multiples_of_the_period_as_step_modulo_did() {
         assert_eq!(fired(Every::after(4), 10), vec![4, 8]);
         assert_eq!(fired(Every::after(0), 2), vec![1, 2]);
+    }
+
+    #[test]
+    fn a_period_is_the_nearest_whole_number_of_steps() {
+        assert_eq!(steps_per_period(250.0, 0.001), 4);
+        assert_eq!(steps_per_period(30.0, 0.001), 33);
+        assert_eq!(steps_per_period(400.0, 0.0025), 1);
+        assert_eq!(steps_per_period(5000.0, 0.001), 1);
     }
 
     #[test]

@@ -283,14 +283,13 @@ impl World {
             } else {
                 u.propulsion.step(None);
             }
+            let (mut f, t) = u.propulsion.wrench_frd(self.cfg.thrust_scale);
             let rotor_drag = self.cfg.air.rotor_drag_coeff;
-            // The body-frame air velocity only enters rotor drag (an effect, off by default).
-            let air_frd = if rotor_drag > 0.0 {
-                b.rot.transpose() * (b.vel_ned_m_s - wind)
-            } else {
-                V3::zeros()
-            };
-            let (f, t) = u.propulsion.wrench_frd(self.cfg.thrust_scale, rotor_drag, &air_frd);
+            // Rotor drag is an effect, off by default; only it needs the body-frame air velocity.
+            if rotor_drag > 0.0 {
+                let air_frd = b.rot.transpose() * (b.vel_ned_m_s - wind);
+                f += u.propulsion.rotor_drag_frd(rotor_drag, &air_frd);
+            }
             b.force_ned += b.rot * f;
             b.torque_frd += t;
             u.landed = ground && u.contact.apply(b, &self.feet) > 0.0;

@@ -91,15 +91,12 @@ impl Scratch {
     }
 }
 
-/// Generalised inverse mass of a body for a unit pull along `dir` at world offset `r`, for the
-/// world inverse inertia `inv_i`.
+/// Generalised inverse mass of a body for a unit pull along `dir` at world offset `r` (zero for a
+/// held body, whose inverses are).
 #[inline]
-fn body_w(body: &RigidBody, inv_i: &nalgebra::Matrix3<f64>, r: &V3, dir: &V3) -> f64 {
-    if body.held {
-        return 0.0;
-    }
+fn body_w(body: &RigidBody, r: &V3, dir: &V3) -> f64 {
     let rn = r.cross(dir);
-    body.step_inv_mass + rn.dot(&(inv_i * rn))
+    body.step_inv_mass + rn.dot(&(body.inv_inertia_world * rn))
 }
 
 /// Solves `A x = b` for a symmetric positive definite `A` (n x n, row-major) by an LDL^T
@@ -374,7 +371,7 @@ impl Cables {
                 let a = if drone_lever {
                     drone.corrected_offset(&drone_attach).1
                 } else {
-                    drone.pos_ned_m + drone.pending_dx
+                    drone.corrected_position()
                 };
                 let b = load.corrected_offset(attach).1;
                 seg.stretch_m = (b - a).norm() - seg_len_m;
@@ -447,11 +444,7 @@ impl Cables {
                 if len > 1e-9 {
                     let dir = d * (1.0 / len);
                     seg.dir = dir;
-                    let wa = if s == 0 {
-                        body_w(drone, &drone.inv_inertia_world, &r_d, &dir)
-                    } else {
-                        w_node
-                    };
+                    let wa = if s == 0 { body_w(drone, &r_d, &dir) } else { w_node };
                     // The load's share of the last segment is added below, with its lever terms.
                     seg.base_diag = if s == km1 { wa } else { wa + w_node + alpha_t };
                     last_ok = s == km1;
@@ -467,7 +460,7 @@ impl Cables {
             sc.levers[c].rn_load = rn;
             sc.levers[c].irn_load = irn;
             if last_ok {
-                let wb = if load.held { 0.0 } else { load_inv_m + rn.dot(&irn) };
+                let wb = load_inv_m + rn.dot(&irn);
                 last.base_diag = last.base_diag + wb + alpha_t;
             }
             for s in 0..km1 {
@@ -565,18 +558,12 @@ impl Cables {
                     }
                     let dir = seg.dir;
                     let (va, wa) = if s == 0 {
-                        (
-                            drone.point_velocity(&r_d),
-                            body_w(drone, &drone.inv_inertia_world, &r_d, &dir),
-                        )
+                        (drone.point_velocity(&r_d), body_w(drone, &r_d, &dir))
                     } else {
                         (vel[s - 1], w_node)
                     };
                     let (vb, wb) = if s == km1 {
-                        (
-                            load.point_velocity(&r_l),
-                            body_w(load, &load.inv_inertia_world, &r_l, &dir),
-                        )
+                        (load.point_velocity(&r_l), body_w(load, &r_l, &dir))
                     } else {
                         (vel[s], w_node)
                     };
@@ -647,11 +634,9 @@ impl Cables {
     }
 }
 
-/// Velocity change of a body from an impulse at world offset `r`.
+/// Velocity change of a body from an impulse at world offset `r` (none for a held body, whose
+/// inverses are zero).
 fn apply_impulse(body: &mut RigidBody, r: &V3, impulse: &V3) {
-    if body.held {
-        return;
-    }
     body.vel_ned_m_s += impulse * body.step_inv_mass;
     let dw_world = body.inv_inertia_world * r.cross(impulse);
     body.omega_frd_rad_s += body.rot.transpose() * dw_world;
@@ -661,12 +646,17 @@ fn apply_impulse(body: &mut RigidBody, r: &V3, impulse: &V3) {
 mod tests {
     use super::*;
 
+    /// `spd_solve` on a copy of `a` (row-major, n x n for n = `b.len()`), into a buffer it must
+    /// overwrite.
+    fn solved(a: &[f64], b: &[f64]) -> Vec<f64> {
+        let (mut a, mut b, mut x) = (a.to_vec(), b.to_vec(), vec![9.0; b.len()]);
+        spd_solve(b.len(), &mut a, &mut b, &mut x);
+        x
+    }
+
     #[test]
     fn spd_solve_matches_a_known_system() {
-        let mut m = vec![2.0, 1.0, 0.0, 1.0, 3.0, 1.0, 0.0, 1.0, 4.0];
-        let mut b = vec![3.0, 5.0, 5.0];
-        let mut x = vec![0.0; 3];
-        spd_solve(3, &mut m, &mut b, &mut x);
+        let x = solved(&[2.0, 1.0, 0.0, 1.0, 3.0, 1.0, 0.0, 1.0, 4.0], &[3.0, 5.0, 5.0]);
         for (v, want) in x.iter().zip([1.0, 1.0, 1.0]) {
             assert!((v - want).abs() < 1e-12, "{x:?}");
         }
@@ -684,9 +674,8 @@ mod tests {
             }
         }
         let want: Vec<f64> = (0..n).map(|i| i as f64 - 2.5).collect();
-        let mut b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| a[i * n + j] * want[j]).sum()).collect();
-        let mut x = vec![0.0; n];
-        spd_solve(n, &mut a, &mut b, &mut x);
+        let b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| a[i * n + j] * want[j]).sum()).collect();
+        let x = solved(&a, &b);
         for (v, w) in x.iter().zip(&want) {
             assert!((v - w).abs() < 1e-10, "{x:?}");
         }
@@ -694,10 +683,7 @@ mod tests {
 
     #[test]
     fn spd_solve_gives_a_row_without_mobility_a_zero_multiplier() {
-        let mut m = vec![2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0];
-        let mut b = vec![2.0, 7.0, 8.0];
-        let mut x = vec![9.0; 3];
-        spd_solve(3, &mut m, &mut b, &mut x);
+        let x = solved(&[2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0], &[2.0, 7.0, 8.0]);
         assert_eq!(x, vec![1.0, 0.0, 2.0]);
     }
 }

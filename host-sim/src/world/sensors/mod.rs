@@ -12,7 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use super::body::{RigidBody, V3};
 use super::cable::Cables;
 use super::config::SensorConfig;
-use super::every::Every;
+use super::every::{Every, steps_per_period};
 pub use camera::{Extrinsics, Miss};
 pub use queue::BoundedQueue;
 
@@ -117,7 +117,7 @@ fn every(rate_hz: f64, dt_s: f64) -> Every {
     if rate_hz <= 0.0 {
         Every::never()
     } else {
-        Every::after((1.0 / (rate_hz * dt_s)).round() as u64)
+        Every::after(steps_per_period(rate_hz, dt_s))
     }
 }
 
