@@ -88,6 +88,23 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         dir: Option<PathBuf>,
     },
+    /// How often the gap diagnosis finds an effect hidden in `fly` logs, over seeds: per seed, two
+    /// circles to fit on and a figure eight held out (15-link chains, 3 mm noise), as JSON.
+    SweepDiagnose {
+        /// What the world adds: `[effects]` lines, separated by ';' (none: clean flights).
+        #[arg(long, default_value = "")]
+        effects: String,
+        /// The effects that should be selected, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        expect: Vec<String>,
+        #[arg(long, default_value_t = 20)]
+        seeds: usize,
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// Keep the logs here (default: a temporary directory).
+        #[arg(long, value_name = "DIR")]
+        dir: Option<PathBuf>,
+    },
     /// Bridge a real Pixhawk to the firmware core.
     Bridge {
         #[arg(long, value_name = "URL")]
@@ -187,6 +204,38 @@ fn daemon(config: &std::path::Path) -> ExitCode {
 }
 
 /// A reader that closed the pipe (`| head`) is not an error.
+/// Runs `job` on a directory (`dir`, else a temporary one removed when done) and prints the JSON
+/// it returns; `command` names the subcommand in an error.
+fn json_in_dir(
+    command: &str,
+    dir: Option<PathBuf>,
+    job: impl FnOnce(&std::path::Path) -> anyhow::Result<String>,
+) -> ExitCode {
+    let result = (|| -> anyhow::Result<String> {
+        use anyhow::Context;
+        let temp;
+        let dir = match dir {
+            Some(dir) => dir,
+            None => {
+                temp = tempfile::tempdir()?;
+                temp.path().to_path_buf()
+            }
+        };
+        std::fs::create_dir_all(&dir).with_context(|| format!("--dir {}", dir.display()))?;
+        job(&dir)
+    })();
+    match result {
+        Ok(json) => {
+            println!("{json}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("slung-hil {command}: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()
         .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
@@ -264,30 +313,24 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Command::BenchDiagnose { log_s, dir } => {
-            let result = (|| -> anyhow::Result<String> {
-                use anyhow::Context;
-                // Without --dir the logs go into a temporary directory, removed when done.
-                let temp;
-                let dir = match dir {
-                    Some(dir) => dir,
-                    None => {
-                        temp = tempfile::tempdir()?;
-                        temp.path().to_path_buf()
-                    }
-                };
-                std::fs::create_dir_all(&dir).with_context(|| format!("--dir {}", dir.display()))?;
-                Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(&dir, log_s)?)?)
-            })();
-            return match result {
-                Ok(json) => {
-                    println!("{json}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("slung-hil bench-diagnose: {e:#}");
-                    ExitCode::FAILURE
-                }
-            };
+            return json_in_dir("bench-diagnose", dir, |dir| {
+                Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(dir, log_s)?)?)
+            });
+        }
+        Command::SweepDiagnose {
+            effects,
+            expect,
+            seeds,
+            first_seed,
+            dir,
+        } => {
+            return json_in_dir("sweep-diagnose", dir, |dir| {
+                let effects = effects.replace(';', "\n");
+                let sweep = slung_hil::diagnose::trial::sweep(dir, &effects, &expect, first_seed, seeds, |run| {
+                    eprintln!("seed {}: selected [{}]", run.seed, run.selected.join(", "));
+                })?;
+                Ok(serde_json::to_string(&sweep)?)
+            });
         }
         Command::Fly {
             scenario,

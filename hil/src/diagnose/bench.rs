@@ -5,11 +5,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Context;
 use serde::Serialize;
 
 use super::{Inputs, diagnose};
-use crate::fly::{FlyOptions, fly};
 
 /// A 3-drone scenario in the full-order world: `trajectory` for `mission_s`, `cable`, `effects`
 /// (lines of `[effects]`), and the drones' and the load's position noise.
@@ -68,17 +66,8 @@ pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
     let mut logs = Vec::new();
     let mut durations = Vec::new();
     for (k, (trajectory, seed)) in flights.iter().enumerate() {
-        let path = dir.join(format!("bench_{}_{trajectory}.toml", k + 1));
-        std::fs::write(&path, scenario(trajectory, "chain", effect, 0.003, mission_s))
-            .with_context(|| format!("writing {}", path.display()))?;
-        let out = dir.join(format!("bench_{}_{trajectory}.ulg", k + 1));
-        let summary = fly(&FlyOptions {
-            scenario: path,
-            out: out.clone(),
-            seed: Some(*seed),
-            with_truth: false,
-        })?;
-        anyhow::ensure!(summary.completed, "benchmark flight {}: {:?}", k + 1, summary.failures);
+        let text = scenario(trajectory, "chain", effect, super::trial::NOISE_M, mission_s);
+        let (out, summary) = super::trial::flown(dir, &format!("bench_{}_{trajectory}", k + 1), &text, *seed)?;
         durations.push(summary.duration_s);
         logs.push(out);
     }

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::evaluate::{Replay, Residuals, residuals};
-use super::flight::Flight;
+use super::flight::{Flight, Track, TrackNoise};
 use super::model::Params;
 
 const CHANNELS: [&str; 7] = [
@@ -209,19 +209,14 @@ pub fn bands(flights: &[Flight], res: &Residuals) -> Vec<Band> {
 /// orientation is taken as exact), so the attitude floor holds the noise the positions cause.
 pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, replay: &Replay) -> super::NoiseFloor {
     let load_sigma: Vec<f64> = flights.iter().map(|f| f.position_noise_m().unwrap_or(0.0)).collect();
-    let drone_sigma: Vec<Vec<f64>> = flights
+    let drone_noise: Vec<Vec<TrackNoise>> = flights
         .iter()
-        .map(|f| {
-            f.drone_tracks
-                .iter()
-                .map(|t| t.position_noise_m().unwrap_or(0.0))
-                .collect()
-        })
+        .map(|f| f.drone_tracks.iter().map(Track::noise).collect())
         .collect();
     let noisy: Vec<Flight> = flights
         .iter()
         .enumerate()
-        .map(|(i, f)| f.with_noise(load_sigma[i], &drone_sigma[i], NOISE_SEED + i as u64))
+        .map(|(i, f)| f.with_noise(load_sigma[i], &drone_noise[i], NOISE_SEED + i as u64))
         .collect();
     let shaken = residuals(&noisy, params, replay);
     let (mut pos, mut att, mut force, mut n) = (0.0, 0.0, 0.0, 0usize);
@@ -249,7 +244,7 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
         load_att_rms_deg: (att / n).sqrt().to_degrees(),
         drone_force_rms_n: clean.has_force_channel.then(|| (force / n).max(0.0).sqrt()),
         position_sigma_m: mean(&load_sigma),
-        drone_position_sigma_m: mean(&drone_sigma.concat()),
+        drone_position_sigma_m: mean(&drone_noise.concat().iter().map(|n| n.position_m).collect::<Vec<_>>()),
     }
 }
 

@@ -68,8 +68,9 @@ pub struct Residuals {
 /// Metres of position error an attitude error of one radian weighs as in the fit's cost: the
 /// load's size, so a tilt counts like the displacement of its edge.
 pub const ATT_WEIGHT_M_PER_RAD: f64 = 0.3;
-/// Metres a newton of drone force residual weighs as: a tenth of a newton (the force noise of
-/// millimetre-noisy drone tracks) like 5 mm of load position.
+/// Metres a newton of drone force residual weighs as: 0.05 N (about the force floor of drones
+/// flown on 3 mm-noisy odometry, whose velocities give their acceleration) like 2.5 mm of load
+/// position, itself about half the position floor of such flights.
 pub const FORCE_WEIGHT_M_PER_N: f64 = 0.05;
 
 /// One sample's contribution to the fit's cost.
@@ -278,15 +279,30 @@ fn window_residuals(
     let drones = flight.drones();
     let mut cursor = flight.drone_cursor();
     let mut previous_t = t0;
+    // Each interval's force residual per drone (its end, its span, the residual), the window's
+    // last FORCE_AVERAGE_S of them.
+    let mut recent: Vec<(f64, f64, Vector3<f64>)> = Vec::new();
+    let mut means = vec![(0.0, Vector3::zeros()); drones];
     for (j, (state, &k)) in out.states.iter().zip(indices.iter()).enumerate() {
         let err = flight.load_att[k].inverse() * state.att;
         let t = flight.t_s[k];
         let drone_force_sq_n2 = if params.has_force_channel() {
-            (0..drones)
-                .map(|i| {
-                    let modelled = out.drone_forces[j * drones + i];
-                    force_residual(&mut cursor, params, i, previous_t, t, &modelled).norm_squared()
-                })
+            recent.retain(|&(end, _, _)| end > t - FORCE_AVERAGE_S + 1e-9);
+            for i in 0..drones {
+                let modelled = out.drone_forces[j * drones + i];
+                let r = force_residual(&mut cursor, params, i, previous_t, t, &modelled);
+                recent.push((t, t - previous_t, r));
+            }
+            // Intervals ending together belong to the drones in order.
+            means.fill((0.0, Vector3::zeros()));
+            for (n, &(_, span, r)) in recent.iter().enumerate() {
+                let (weight, total) = &mut means[n % drones];
+                *weight += span;
+                *total += r * span;
+            }
+            means
+                .iter()
+                .map(|(w, r)| if *w > 0.0 { (r / *w).norm_squared() } else { 0.0 })
                 .sum::<f64>()
                 / drones.max(1) as f64
         } else {
@@ -304,10 +320,15 @@ fn window_residuals(
     }
 }
 
+/// The span a sample's force residual is the mean over (within its window): the effects the
+/// force balance shows (masses, drag, wind) change at the mission's pace, while what the 10 Hz
+/// replay cannot follow (the drones' and cables' fast motion) and the velocities' noise average out.
+const FORCE_AVERAGE_S: f64 = 0.5;
+
 /// Drone i's force balance over (t0, t1]: m a = -f b3 + m g e3 + F_cable + F_drag, with the
 /// thrust f unknown, holds across the thrust axis b3. The measured side is the mean acceleration
-/// (the velocity change of the drone's spline) and the attitude at the interval's middle; the
-/// model's is the mean cable force `cable` plus rotor drag. Model minus measured.
+/// (the velocity change of the drone's spline) and the smoothed thrust axis at the interval's
+/// middle; the model's is the mean cable force `cable` plus rotor drag. Model minus measured.
 fn force_residual(
     cursor: &mut DroneCursor<'_>,
     params: &Params,
@@ -319,8 +340,9 @@ fn force_residual(
     // Logged drone states lag the truth by the latency, as in the model.
     let lag = params.sensor_latency_s;
     let (a, b) = (cursor.at(i, t0 + lag), cursor.at(i, t1 + lag));
-    let mid = cursor.at(i, 0.5 * (t0 + t1) + lag);
-    let b3 = mid.att * Vector3::z();
+    let mid_t = 0.5 * (t0 + t1) + lag;
+    let mid = cursor.at(i, mid_t);
+    let b3 = cursor.thrust_axis(i, mid_t);
     let across = |v: Vector3<f64>| v - b3 * b3.dot(&v);
     let acc = (b.vel - a.vel) / (t1 - t0).max(1e-6);
     let measured = (acc - Vector3::z() * GRAVITY_M_S2) * params.drone_mass_kg;
@@ -394,7 +416,7 @@ mod tests {
                 flight.drone_att[i].fill(att);
             }
         }
-        (flight, forces)
+        (flight.with_tracks_from_samples(), forces)
     }
 
     #[test]

@@ -6,10 +6,11 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use slung_firmware::Phase;
 use slung_firmware::daemon::DaemonConfig;
 use slung_firmware::daemon::run::MOCAP_TOPIC;
+use slung_proto::msg::VehicleOdometry;
 use slung_proto::ulog::file::{Dataset, UlogFile, Value};
 
 use super::model::Params;
-use super::smoothing::local_quadratic;
+use super::smoothing::{local_cubic_with_velocity, local_quadratic};
 use crate::fly::DRONE_CONFIG_INFO_KEY;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -95,6 +96,31 @@ fn positions(d: &Dataset, fields: [&str; 3]) -> anyhow::Result<Series<Vector3<f6
     Series::of(d, fields, |[x, y, z]| Some(Vector3::new(x, y, z)))
 }
 
+/// The EKF's velocity in NED from `vehicle_odometry`, whichever frame it was sent in (read as the
+/// daemon reads it); None where the log has none.
+fn odometry_velocities(d: &Dataset) -> Option<Series<Vector3<f64>>> {
+    let fields = [
+        "velocity[0]",
+        "velocity[1]",
+        "velocity[2]",
+        "velocity_frame",
+        "q[0]",
+        "q[1]",
+        "q[2]",
+        "q[3]",
+    ];
+    Series::of(d, fields, |[x, y, z, frame, qw, qx, qy, qz]| {
+        let odometry = VehicleOdometry {
+            velocity: [x, y, z].map(|v| v as f32),
+            velocity_frame: frame as u8,
+            q: [qw, qx, qy, qz].map(|v| v as f32),
+            ..VehicleOdometry::default()
+        };
+        odometry.velocity_ned().map(|v| Vector3::from(v.map(f64::from)))
+    })
+    .ok()
+}
+
 fn attitudes(d: &Dataset) -> anyhow::Result<Series<UnitQuaternion<f64>>> {
     Series::of(d, ["q[0]", "q[1]", "q[2]", "q[3]"], |[w, x, y, z]| {
         let q = Quaternion::new(w, x, y, z);
@@ -129,20 +155,24 @@ fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, s: f64) -> UnitQuater
 pub struct Track {
     pub t_s: Vec<f64>,
     pub pos: Vec<Vector3<f64>>,
-    /// At the same times; empty where the attitude is not fitted (the drones').
+    /// At the same times.
     pub att: Vec<UnitQuaternion<f64>>,
+    /// Measured velocities (NED) at the same times; empty where not logged (mocap positions alone).
+    pub vel: Vec<Vector3<f64>>,
     /// False for a sample to leave out (a repeat during a mocap dropout).
     pub valid: Vec<bool>,
 }
 
 impl Track {
-    /// Positions only, every sample valid (a drone's track).
-    fn positions(t_s: Vec<f64>, pos: Vec<Vector3<f64>>) -> Self {
+    /// Positions, attitudes and velocities (where measured, else empty), every sample valid: a
+    /// drone's track.
+    fn drone(t_s: Vec<f64>, pos: Vec<Vector3<f64>>, att: Vec<UnitQuaternion<f64>>, vel: Vec<Vector3<f64>>) -> Self {
         Track {
             valid: vec![true; pos.len()],
             t_s,
             pos,
-            att: Vec::new(),
+            att,
+            vel,
         }
     }
 
@@ -153,14 +183,38 @@ impl Track {
     /// The position at `t_s` smoothed over `half_width_s` each side; interpolated where too few
     /// samples are in reach.
     fn smoothed(&self, t_s: f64, half_width_s: f64) -> Vector3<f64> {
-        if let Some(fit) = local_quadratic(&self.t_s, |k| self.position(k), t_s, half_width_s) {
-            return fit.value;
+        smoothed(&self.t_s, &self.pos, &self.valid, t_s, half_width_s)
+    }
+
+    /// Body z (NED) at `t_s`, smoothed over `half_width_s` each side as the positions are.
+    fn smoothed_thrust_axis(&self, t_s: f64, half_width_s: f64) -> Vector3<f64> {
+        let axis = |k: usize| self.valid[k].then(|| self.att[k] * Vector3::z());
+        match local_quadratic(&self.t_s, axis, t_s, half_width_s) {
+            Some(fit) if fit.value.norm() > 1e-6 => fit.value.normalize(),
+            _ => interpolate(&self.t_s, &self.att, t_s, slerp) * Vector3::z(),
         }
-        if self.pos.is_empty() {
-            // A log this short is refused by its caller; nothing here may fail first.
-            return Vector3::zeros();
+    }
+
+    /// Position and velocity at `t_s` from both measurements (the track has velocities; `noise`
+    /// is its own), fitted over `half_width_s` each side; the positions alone where too few
+    /// samples are in reach.
+    fn smoothed_with_velocity(&self, noise: TrackNoise, t_s: f64, half_width_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let sample = |values: &[Vector3<f64>], k: usize| self.valid[k].then(|| values[k]);
+        let sigmas = (noise.position_m, noise.velocity_m_s);
+        match local_cubic_with_velocity(
+            &self.t_s,
+            |k| sample(&self.pos, k),
+            |k| sample(&self.vel, k),
+            sigmas,
+            t_s,
+            half_width_s,
+        ) {
+            Some(fit) => (fit.value, fit.rate),
+            None => (
+                self.smoothed(t_s, half_width_s),
+                interpolate(&self.t_s, &self.vel, t_s, lerp),
+            ),
         }
-        interpolate(&self.t_s, &self.pos, t_s, lerp)
     }
 
     /// Position, velocity and body angular velocity at `t_s`, fitted over `LOAD_RATE_HALF_WIDTH_S`
@@ -178,23 +232,56 @@ impl Track {
         LoadFit { pos, vel, omega }
     }
 
-    /// Position noise (one axis, metres) from the fourth differences of the track: for white
-    /// noise they have variance 70 sigma^2, and smooth motion contributes little between samples
-    /// this close.
+    /// Position noise (one axis, metres) of the track.
     pub fn position_noise_m(&self) -> Option<f64> {
-        let mut sum = 0.0;
-        let mut n = 0usize;
-        for k in 2..self.pos.len().saturating_sub(2) {
-            if !(k - 2..=k + 2).all(|j| self.valid[j]) {
-                continue;
-            }
-            let p = &self.pos;
-            let d4 = p[k - 2] - p[k - 1] * 4.0 + p[k] * 6.0 - p[k + 1] * 4.0 + p[k + 2];
-            sum += d4.norm_squared() / 3.0;
-            n += 1;
-        }
-        (n > 0).then(|| (sum / n as f64 / 70.0).sqrt())
+        white_noise_sigma(&self.pos, &self.valid)
     }
+
+    /// The noise on each of the track's measurements (zero where it has none or too few samples).
+    pub fn noise(&self) -> TrackNoise {
+        TrackNoise {
+            position_m: self.position_noise_m().unwrap_or(0.0),
+            velocity_m_s: white_noise_sigma(&self.vel, &self.valid).unwrap_or(0.0),
+        }
+    }
+}
+
+/// One axis's standard deviation of the measurement noise on a track.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TrackNoise {
+    pub position_m: f64,
+    pub velocity_m_s: f64,
+}
+
+/// `values` (at `times`, `valid` per sample) at `t_s` smoothed over `half_width_s` each side;
+/// interpolated where too few samples are in reach.
+fn smoothed(times: &[f64], values: &[Vector3<f64>], valid: &[bool], t_s: f64, half_width_s: f64) -> Vector3<f64> {
+    if let Some(fit) = local_quadratic(times, |k| valid[k].then(|| values[k]), t_s, half_width_s) {
+        return fit.value;
+    }
+    if values.is_empty() {
+        // A log this short is refused by its caller; nothing here may fail first.
+        return Vector3::zeros();
+    }
+    interpolate(times, values, t_s, lerp)
+}
+
+/// White measurement noise (one axis) on `values` from their fourth differences: for white noise
+/// they have variance 70 sigma^2, and smooth motion contributes little between samples this close.
+/// None with fewer than five samples in a row.
+fn white_noise_sigma(values: &[Vector3<f64>], valid: &[bool]) -> Option<f64> {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for k in 2..values.len().saturating_sub(2) {
+        if !(k - 2..=k + 2).all(|j| valid[j]) {
+            continue;
+        }
+        let p = values;
+        let d4 = p[k - 2] - p[k - 1] * 4.0 + p[k] * 6.0 - p[k + 1] * 4.0 + p[k + 2];
+        sum += d4.norm_squared() / 3.0;
+        n += 1;
+    }
+    (n > 0).then(|| (sum / n as f64 / 70.0).sqrt())
 }
 
 /// The load's state fitted to its track around one sample: the model's state at a restart.
@@ -215,6 +302,8 @@ struct DroneSegment {
     c: [Vector3<f64>; 4],
     q0: Quaternion<f64>,
     q1: Quaternion<f64>,
+    axis0: Vector3<f64>,
+    axis1: Vector3<f64>,
 }
 
 impl DroneSegment {
@@ -228,6 +317,13 @@ impl DroneSegment {
         let att = UnitQuaternion::new_normalize(self.q0.lerp(&self.q1, s));
         DroneState { pos, vel, att }
     }
+
+    /// The smoothed thrust axis at `t` ([`Flight::drone_thrust_axis`]); only the force balance
+    /// needs it, so the model's steps do not pay for it.
+    fn thrust_axis(&self, t: f64) -> Vector3<f64> {
+        let s = ((t - self.t0) / self.h).clamp(0.0, 1.0);
+        self.axis0.lerp(&self.axis1, s).normalize()
+    }
 }
 
 /// The drones' splines where a model run last looked, so each step costs a polynomial rather than
@@ -240,18 +336,24 @@ pub struct DroneCursor<'a> {
 impl DroneCursor<'_> {
     /// Drone i at time t, as [`Flight::drone_at`] gives it.
     pub fn at(&mut self, i: usize, t: f64) -> DroneState {
+        self.segment(i, t).at(t)
+    }
+
+    /// Drone i's smoothed thrust axis at time t.
+    pub fn thrust_axis(&mut self, i: usize, t: f64) -> Vector3<f64> {
+        self.segment(i, t).thrust_axis(t)
+    }
+
+    fn segment(&mut self, i: usize, t: f64) -> &DroneSegment {
         let f = self.flight;
         let last = f.t_s.len().saturating_sub(2);
-        let segment = match self.segments[i] {
-            // Inside the segment, or past either end of the flight where the ends are held.
-            Some(seg) if (seg.t0 <= t || seg.t0 <= f.t_s[0]) && (t < seg.t1 || seg.t1 >= f.t_s[last + 1]) => seg,
-            _ => {
-                let seg = f.drone_segment(i, f.segment(t));
-                self.segments[i] = Some(seg);
-                seg
-            }
-        };
-        segment.at(t)
+        // Inside the segment, or past either end of the flight where the ends are held.
+        let holds =
+            |seg: &DroneSegment| (seg.t0 <= t || seg.t0 <= f.t_s[0]) && (t < seg.t1 || seg.t1 >= f.t_s[last + 1]);
+        if !self.segments[i].as_ref().is_some_and(holds) {
+            self.segments[i] = None;
+        }
+        self.segments[i].get_or_insert_with(|| f.drone_segment(i, f.segment(t)))
     }
 }
 
@@ -270,6 +372,13 @@ pub struct Flight {
     pub load_fit: Vec<LoadFit>,
     /// `[drone][sample]`, smoothed.
     pub drone_pos: Vec<Vec<Vector3<f64>>>,
+    /// `[drone][sample]`, the measured velocities smoothed; empty for a drone whose velocity is not
+    /// logged (its spline's tangents then come from its positions).
+    pub drone_vel: Vec<Vec<Vector3<f64>>>,
+    /// `[drone][sample]`, the thrust axis (body z in NED) smoothed as the velocities are: the
+    /// attitude that goes with the drones' smoothed acceleration in their force balance. The
+    /// controller's jitter would otherwise tilt it against an acceleration that cannot follow.
+    pub drone_thrust_axis: Vec<Vec<Vector3<f64>>>,
     pub drone_att: Vec<Vec<UnitQuaternion<f64>>>,
     /// Down coordinate of the load's centre when it rests on the ground.
     pub ground_z_m: f64,
@@ -316,6 +425,9 @@ impl Flight {
             load_valid: Vec::with_capacity(log.samples.len()),
             load_fit: Vec::new(),
             drone_pos: vec![Vec::with_capacity(log.samples.len()); n],
+            // Motion capture measures positions only.
+            drone_vel: vec![Vec::new(); n],
+            drone_thrust_axis: vec![Vec::new(); n],
             drone_att: vec![Vec::with_capacity(log.samples.len()); n],
             // The musls mocap frame has its origin on the floor: the resting load reads z = 0.
             ground_z_m: 0.0,
@@ -359,7 +471,7 @@ impl Flight {
             let context = || format!("{name}: drone {}", i + 1);
             // The EKF's whole state from one sample where it is logged (what slungd streams), else
             // position and attitude from their own topics (a PX4 log, an older slungd's).
-            let motion = match (
+            let (pos, att, vel) = match (
                 log.dataset("vehicle_odometry", i).filter(|o| o.len() >= 2),
                 log.dataset("vehicle_local_position", i),
                 log.dataset("vehicle_attitude", i),
@@ -367,11 +479,16 @@ impl Flight {
                 (Some(o), _, _) => (
                     positions(o, ["position[0]", "position[1]", "position[2]"]),
                     attitudes(o),
+                    odometry_velocities(o),
                 ),
-                (None, Some(p), Some(a)) => (positions(p, ["x", "y", "z"]), attitudes(a)),
+                (None, Some(p), Some(a)) => (
+                    positions(p, ["x", "y", "z"]),
+                    attitudes(a),
+                    positions(p, ["vx", "vy", "vz"]).ok(),
+                ),
                 _ => break,
             };
-            drones.push((motion.0.with_context(context)?, motion.1.with_context(context)?));
+            drones.push((pos.with_context(context)?, att.with_context(context)?, vel));
         }
         if drones.is_empty() {
             anyhow::bail!(
@@ -390,10 +507,10 @@ impl Flight {
             }
             None => Vec::new(),
         };
-        let firsts = drones.iter().flat_map(|(p, a)| [p.t_us[0], a.t_us[0]]);
+        let firsts = drones.iter().flat_map(|(p, a, _)| [p.t_us[0], a.t_us[0]]);
         let lasts = drones
             .iter()
-            .flat_map(|(p, a)| [p.t_us[p.t_us.len() - 1], a.t_us[a.t_us.len() - 1]]);
+            .flat_map(|(p, a, _)| [p.t_us[p.t_us.len() - 1], a.t_us[a.t_us.len() - 1]]);
         let start_us = firsts.chain([load_pos.t_us[0]]).max().unwrap_or(0);
         let end_us = lasts.chain([load_pos.t_us[load_pos.t_us.len() - 1]]).min().unwrap_or(0);
         let nominal = nominal_rig(log).with_context(|| format!("{name}: info {DRONE_CONFIG_INFO_KEY}"))?;
@@ -406,6 +523,8 @@ impl Flight {
             load_valid: Vec::new(),
             load_fit: Vec::new(),
             drone_pos: vec![Vec::new(); drones.len()],
+            drone_vel: vec![Vec::new(); drones.len()],
+            drone_thrust_axis: vec![Vec::new(); drones.len()],
             drone_att: vec![Vec::new(); drones.len()],
             // The load rests on the ground when the log starts.
             ground_z_m: load_pos.values[0].z,
@@ -416,10 +535,18 @@ impl Flight {
                 // The attitude series may have its own samples; the track takes the positions'.
                 att: load_pos.t_us.iter().map(|&t| load_att.at(t, slerp)).collect(),
                 valid: vec![true; load_pos.values.len()],
+                vel: Vec::new(),
             },
             drone_tracks: drones
                 .iter()
-                .map(|(p, _)| Track::positions(p.t_s.clone(), p.values.clone()))
+                .map(|(p, a, v)| {
+                    // Velocities and attitudes at the positions' times (mostly the same samples).
+                    let vel = v
+                        .as_ref()
+                        .map_or_else(Vec::new, |v| p.t_us.iter().map(|&t| v.at(t, lerp)).collect());
+                    let att = p.t_us.iter().map(|&t| a.at(t, slerp)).collect();
+                    Track::drone(p.t_s.clone(), p.values.clone(), att, vel)
+                })
                 .collect(),
         };
         let mut t_us = start_us;
@@ -430,7 +557,7 @@ impl Flight {
             flight.load_pos.push(load_pos.at(t_us, lerp));
             flight.load_att.push(load_att.at(t_us, slerp));
             flight.load_valid.push(true);
-            for (i, (_, a)) in drones.iter().enumerate() {
+            for (i, (_, a, _)) in drones.iter().enumerate() {
                 flight.drone_att[i].push(a.at(t_us, slerp));
             }
             t_us += ULOG_SAMPLE_US;
@@ -464,8 +591,8 @@ impl Flight {
         k.saturating_sub(1).min(self.t_s.len().saturating_sub(2))
     }
 
-    /// Drone i at time t: a cubic Hermite spline through the samples (finite-difference tangents),
-    /// so the cable ends move smoothly between 10 Hz mocap samples.
+    /// Drone i at time t: a cubic Hermite spline through the samples (tangents the measured
+    /// velocities, else finite differences), so the cable ends move smoothly between 10 Hz samples.
     pub fn drone_at(&self, i: usize, t: f64) -> DroneState {
         self.drone_segment(i, self.segment(t)).at(t)
     }
@@ -473,8 +600,14 @@ impl Flight {
     /// Drone i's spline between samples k and k + 1.
     fn drone_segment(&self, i: usize, k: usize) -> DroneSegment {
         let p = &self.drone_pos[i];
+        let v = &self.drone_vel[i];
         let ts = &self.t_s;
         let tangent = |j: usize| {
+            // A measured velocity is far less noisy than a difference of positions: the drones'
+            // acceleration (their force balance) comes from it.
+            if !v.is_empty() {
+                return v[j];
+            }
             let a = j.saturating_sub(1);
             let b = (j + 1).min(ts.len() - 1);
             if b > a {
@@ -501,6 +634,8 @@ impl Flight {
             q0,
             // The shorter way round.
             q1: if q0.coords.dot(&q1.coords) < 0.0 { -q1 } else { q1 },
+            axis0: self.drone_thrust_axis[i][k],
+            axis1: self.drone_thrust_axis[i][k + 1],
         }
     }
 
@@ -520,11 +655,13 @@ impl Flight {
             pos: self.load_pos.clone(),
             att: self.load_att.clone(),
             valid: self.load_valid.clone(),
+            vel: Vec::new(),
         };
         self.drone_tracks = self
             .drone_pos
             .iter()
-            .map(|pos| Track::positions(self.t_s.clone(), pos.clone()))
+            .zip(&self.drone_att)
+            .map(|(pos, att)| Track::drone(self.t_s.clone(), pos.clone(), att.clone(), Vec::new()))
             .collect();
         self.derive();
         self
@@ -534,11 +671,19 @@ impl Flight {
     /// base, smoothed, and the load's fitted state at each sample.
     pub(crate) fn derive(&mut self) {
         for (i, track) in self.drone_tracks.iter().enumerate() {
-            self.drone_pos[i] = self
-                .t_s
-                .iter()
-                .map(|&t| track.smoothed(t, DRONE_SMOOTHING_HALF_WIDTH_S))
-                .collect();
+            let h = DRONE_SMOOTHING_HALF_WIDTH_S;
+            self.drone_thrust_axis[i] = self.t_s.iter().map(|&t| track.smoothed_thrust_axis(t, h)).collect();
+            if track.vel.is_empty() {
+                self.drone_pos[i] = self.t_s.iter().map(|&t| track.smoothed(t, h)).collect();
+                self.drone_vel[i] = Vec::new();
+            } else {
+                let noise = track.noise();
+                (self.drone_pos[i], self.drone_vel[i]) = self
+                    .t_s
+                    .iter()
+                    .map(|&t| track.smoothed_with_velocity(noise, t, h))
+                    .unzip();
+            }
         }
         self.load_fit = (0..self.len())
             .map(|k| self.load_track.fit(self.t_s[k], self.load_att[k]))
@@ -551,20 +696,21 @@ impl Flight {
     }
 
     /// The same flight with Gaussian noise of `load_sigma_m` added to the load's logged positions
-    /// and of `drone_sigma_m[i]` to drone i's, everything the model takes derived again: how the
-    /// replay responds to measurement noise like the log's own.
-    pub fn with_noise(&self, load_sigma_m: f64, drone_sigma_m: &[f64], seed: u64) -> Flight {
+    /// and of `drone_noise[i]` to drone i's positions and velocities, everything the model takes
+    /// derived again: how the replay responds to measurement noise like the log's own.
+    pub fn with_noise(&self, load_sigma_m: f64, drone_noise: &[TrackNoise], seed: u64) -> Flight {
         let mut rng = StdRng::seed_from_u64(seed);
         let mut noisy = self.clone();
-        let mut shake = |track: &mut Track, sigma: f64| {
-            for p in &mut track.pos {
+        let mut shake = |values: &mut [Vector3<f64>], sigma: f64| {
+            for p in values {
                 let n: [f64; 3] = core::array::from_fn(|_| StandardNormal.sample(&mut rng));
                 *p += Vector3::from(n) * sigma;
             }
         };
-        shake(&mut noisy.load_track, load_sigma_m);
-        for (track, &sigma) in noisy.drone_tracks.iter_mut().zip(drone_sigma_m) {
-            shake(track, sigma);
+        shake(&mut noisy.load_track.pos, load_sigma_m);
+        for (track, noise) in noisy.drone_tracks.iter_mut().zip(drone_noise) {
+            shake(&mut track.pos, noise.position_m);
+            shake(&mut track.vel, noise.velocity_m_s);
         }
         noisy.derive();
         noisy
@@ -575,6 +721,37 @@ impl Flight {
 mod tests {
     use super::*;
     use crate::diagnose::model::{Params, tests::hovering_flight};
+
+    #[test]
+    fn the_thrust_axis_is_smoothed_and_the_spline_takes_measured_velocities() {
+        let p = Params::musls_rig();
+        let mut f = hovering_flight(1, 0.0, 10.0, &p);
+        // A steady 0.1 rad roll with 0.02 rad of jitter, alternating sample to sample.
+        let steady = UnitQuaternion::from_euler_angles(0.1, 0.0, 0.0);
+        for (k, q) in f.drone_att[0].iter_mut().enumerate() {
+            let jitter = if k % 2 == 0 { 0.02 } else { -0.02 };
+            *q = UnitQuaternion::from_euler_angles(0.1 + jitter, 0.0, 0.0);
+        }
+        let mut f = f.with_tracks_from_samples();
+        let axis = f.drone_cursor().thrust_axis(0, 5.0);
+        assert!(axis.angle(&(steady * Vector3::z())) < 2e-3, "{axis:?}");
+        // Measured velocities, exact, become the spline's tangents at the samples; the positions'
+        // noise (which their differences would pass on) does not.
+        let v = Vector3::new(0.3, -0.2, 0.1);
+        let track = &mut f.drone_tracks[0];
+        for (k, p) in track.pos.iter_mut().enumerate() {
+            let noise = ((k * 7919) % 13) as f64 / 13.0 - 0.5;
+            *p += v * track.t_s[k] + Vector3::x() * (2e-3 * noise);
+        }
+        track.vel = vec![v; track.pos.len()];
+        f.derive();
+        assert!(
+            (f.drone_at(0, 5.0).vel - v).norm() < 1e-6,
+            "{:?}",
+            f.drone_at(0, 5.0).vel
+        );
+        assert!((f.drone_at(0, 0.0).vel - v).norm() < 1e-6, "and at the flight's start");
+    }
 
     #[test]
     fn the_cursor_gives_what_drone_at_gives_in_any_order_and_past_the_ends() {

@@ -23,6 +23,7 @@ pub mod plots;
 pub mod reference;
 pub mod report;
 pub mod smoothing;
+pub mod trial;
 
 use std::path::PathBuf;
 

@@ -20,6 +20,10 @@ pub const NOMINAL_STIFFNESS_N: f64 = 1.0e5;
 const GROUND_STIFFNESS_N_M: f64 = 2.0e4;
 const GROUND_DAMPING_N_S_M: f64 = 400.0;
 
+/// How fast a heavy cable's sag follows its tension: slow against the cable's axial mode (tens of
+/// hertz), quick against the load's swing.
+const SAG_TENSION_TIME_CONSTANT_S: f64 = 0.05;
+
 /// A load slower than these hangs still.
 const STILL_SPEED_M_S: f64 = 0.1;
 const STILL_RATE_RAD_S: f64 = 0.05;
@@ -271,14 +275,41 @@ pub fn predict(
     let wind = Vector3::from(params.wind_ned_m_s);
     let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
     let w_cable = params.cable_linear_density_kg_m.max(0.0) * GRAVITY_M_S2;
-    let mut tension_prev = vec![m_load * GRAVITY_M_S2 / n; attachments.len()];
     let dt = params.dt_s;
     let mut t = t0_s;
     let mut drones = flight.drone_cursor();
+    // The tension a cable's sag is computed from, low-passed: the sag shortens the chord as the
+    // tension falls, and with a stiff cable the step-to-step loop through the sag has a gain of
+    // several (k dsag/dT), which would make each step's tension swing from slack to twice its own.
+    // It starts at the static share along the cable, so a restart does not jolt the load.
+    let mut sag_tension: Vec<f64> = attachments
+        .iter()
+        .enumerate()
+        .map(|(i, r_body)| {
+            let drone = drones.at(i, t0_s + params.sensor_latency_s);
+            let chord = upper_end(params, &drone, offset, length, &(state.pos + state.att * r_body))
+                - (state.pos + state.att * r_body);
+            let steepness = (-chord.z / chord.norm().max(1e-9)).max(0.2);
+            mass * GRAVITY_M_S2 / (n * steepness)
+        })
+        .collect();
+    let sag_tension_blend = (dt / SAG_TENSION_TIME_CONSTANT_S).min(1.0);
     // What the cables do to each drone, integrated over the interval up to each target time.
     let mut impulse = vec![Vector3::zeros(); attachments.len()];
     let mut interval_start = t0_s;
-    let drone_share_of_cable_weight = Vector3::new(0.0, 0.0, 0.5 * cable_mass * GRAVITY_M_S2);
+    // The other half rides on the drone end: its weight, and its inertia as the drone accelerates.
+    let drone_share_of_cable_mass = 0.5 * cable_mass;
+    let half_cable_weight = Vector3::new(0.0, 0.0, 0.5 * cable_mass * GRAVITY_M_S2);
+    let drone_velocities = |drones: &mut super::flight::DroneCursor<'_>, t: f64| -> Vec<Vector3<f64>> {
+        (0..attachments.len())
+            .map(|i| drones.at(i, t + params.sensor_latency_s).vel)
+            .collect()
+    };
+    let mut interval_start_vel = if drone_share_of_cable_mass > 0.0 {
+        drone_velocities(&mut drones, t0_s)
+    } else {
+        Vec::new()
+    };
     for &target in times {
         while t < target - 1e-9 {
             let h = dt.min(target - t);
@@ -300,7 +331,7 @@ pub fn predict(
                 // A heavy cable's chord is shorter than the cable by its sag (quasi-static catenary).
                 let sag = if w_cable > 0.0 {
                     let horizontal = (d.x * d.x + d.y * d.y).sqrt();
-                    let t_ref = tension_prev[i].max(0.2 * m_load * GRAVITY_M_S2 / n);
+                    let t_ref = sag_tension[i].max(0.2 * m_load * GRAVITY_M_S2 / n);
                     (w_cable * horizontal).powi(2) * length / (24.0 * t_ref * t_ref)
                 } else {
                     0.0
@@ -313,11 +344,12 @@ pub fn predict(
                 } else {
                     0.0
                 };
-                tension_prev[i] = tension;
+                sag_tension[i] += (tension - sag_tension[i]) * sag_tension_blend;
                 let f = u * tension;
-                impulse[i] += (drone_share_of_cable_weight - f) * h;
+                impulse[i] += (half_cable_weight - f) * h;
                 force += f;
-                torque += r_body.cross(&(rot.inverse() * f));
+                // The cable's lower half (in `mass`) hangs from the attachment, not the centre of mass.
+                torque += r_body.cross(&(rot.inverse() * (f + half_cable_weight)));
             }
             if drag_area > 0.0 {
                 let v_rel = state.vel - wind;
@@ -341,6 +373,13 @@ pub fn predict(
             t += h;
         }
         states.push(state);
+        if drone_share_of_cable_mass > 0.0 {
+            let end_vel = drone_velocities(&mut drones, target);
+            for (j, (v0, v1)) in impulse.iter_mut().zip(interval_start_vel.iter().zip(&end_vel)) {
+                *j -= (v1 - v0) * drone_share_of_cable_mass;
+            }
+            interval_start_vel = end_vel;
+        }
         let span = target - interval_start;
         for j in &mut impulse {
             drone_forces.push(if span > 0.0 { *j / span } else { Vector3::zeros() });
@@ -373,6 +412,8 @@ pub(crate) mod tests {
             load_att: vec![UnitQuaternion::identity(); n],
             load_valid: vec![true; n],
             load_fit: Vec::new(),
+            drone_vel: vec![Vec::new(); drones],
+            drone_thrust_axis: vec![Vec::new(); drones],
             drone_pos,
             drone_att: vec![vec![UnitQuaternion::identity(); n]; drones],
             ground_z_m: 0.0,
@@ -438,6 +479,58 @@ pub(crate) mod tests {
             (period - expected).abs() / expected < 0.01,
             "period {period} s, expected {expected} s"
         );
+    }
+
+    #[test]
+    fn heavy_cables_pull_the_hovering_drones_as_a_shallow_catenary_does() {
+        // A parabolic cable between the load's attachment and the drone: the horizontal pull H is
+        // the same at both ends, the drone carries the load's share plus the whole cable's weight
+        // w L, and the chord's slope is the mean of the end slopes, so H = (V_load + w L / 2) s / z.
+        let mut p = Params::musls_rig();
+        p.cable_linear_density_kg_m = 0.05;
+        let flight = hovering_flight(3, 1.0, 4.0, &p);
+        let att = attachment_points(&flight, &p);
+        let mut out = Prediction::default();
+        predict(
+            &flight,
+            &p,
+            &att,
+            at_rest(flight.load_pos[0]),
+            0.0,
+            &[3.0, 4.0],
+            &mut out,
+        );
+        let load = out.states[1].pos;
+        let cable_weight = 0.05 * p.cable_length_m * GRAVITY_M_S2;
+        // Step by step the pull is steady: the sag follows the tension slowly (taken from the
+        // previous step's tension, the two chatter from step to step).
+        let steps: Vec<f64> = (1..=50).map(|k| 3.0 + k as f64 * 1e-3).collect();
+        let mut fine = Prediction::default();
+        predict(&flight, &p, &att, out.states[0], 3.0, &steps, &mut fine);
+        let pulls: Vec<f64> = fine.drone_forces.iter().step_by(3).map(|f| f.z).collect();
+        let (lo, hi) = pulls
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(lo, hi), &z| (lo.min(z), hi.max(z)));
+        assert!(
+            hi - lo < 0.01 * hi,
+            "drone 1's pull ranges {lo} to {hi} N from step to step"
+        );
+        for (i, r_body) in att.iter().enumerate() {
+            let chord = flight.drone_pos[i][0] - (load + r_body);
+            let (s, z) = (chord.xy().norm(), -chord.z);
+            let v_load = p.load_mass_kg * GRAVITY_M_S2 / 3.0;
+            let h = (v_load + 0.5 * cable_weight) * s / z;
+            let on_drone = out.drone_forces[3 + i];
+            let toward_load = -chord.xy().normalize();
+            assert!(
+                (on_drone.xy().dot(&toward_load) / h - 1.0).abs() < 0.01,
+                "drone {i}: {on_drone:?}, H {h}"
+            );
+            assert!(
+                (on_drone.z / (v_load + cable_weight) - 1.0).abs() < 0.01,
+                "drone {i}: {on_drone:?}"
+            );
+        }
     }
 
     #[test]
