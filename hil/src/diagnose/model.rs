@@ -424,6 +424,13 @@ pub(crate) mod tests {
         .with_tracks_from_samples()
     }
 
+    /// `p`'s prediction at `times` from the load at rest where `flight` logged it first.
+    fn from_rest(flight: &Flight, p: &Params, att: &[Vector3<f64>], times: &[f64]) -> Prediction {
+        let mut out = Prediction::default();
+        predict(flight, p, att, at_rest(flight.load_pos[0]), 0.0, times, &mut out);
+        out
+    }
+
     fn at_rest(pos: Vector3<f64>) -> LoadState {
         LoadState {
             pos,
@@ -438,16 +445,7 @@ pub(crate) mod tests {
         let p = Params::musls_rig();
         let flight = hovering_flight(3, 1.0, 5.0, &p);
         let att = attachment_points(&flight, &p);
-        let mut out = Prediction::default();
-        predict(
-            &flight,
-            &p,
-            &att,
-            at_rest(flight.load_pos[0]),
-            0.0,
-            &[1.0, 3.0, 5.0],
-            &mut out,
-        );
+        let out = from_rest(&flight, &p, &att, &[1.0, 3.0, 5.0]);
         // The static stretch under m g / 3 per cable (well under 0.1 mm) is the only departure.
         for s in &out.states {
             assert!((s.pos - flight.load_pos[0]).norm() < 1e-3, "{:?}", s.pos);
@@ -490,16 +488,7 @@ pub(crate) mod tests {
         p.cable_linear_density_kg_m = 0.05;
         let flight = hovering_flight(3, 1.0, 4.0, &p);
         let att = attachment_points(&flight, &p);
-        let mut out = Prediction::default();
-        predict(
-            &flight,
-            &p,
-            &att,
-            at_rest(flight.load_pos[0]),
-            0.0,
-            &[3.0, 4.0],
-            &mut out,
-        );
+        let out = from_rest(&flight, &p, &att, &[3.0, 4.0]);
         let load = out.states[1].pos;
         let cable_weight = 0.05 * p.cable_length_m * GRAVITY_M_S2;
         // Step by step the pull is steady: the sag follows the tension slowly (taken from the
@@ -541,16 +530,7 @@ pub(crate) mod tests {
         let mut longer = p.clone();
         longer.cable_length_error_m = 0.05;
         longer.cable_damping_ratio = 1.0;
-        let mut out = Prediction::default();
-        predict(
-            &flight,
-            &longer,
-            &att,
-            at_rest(flight.load_pos[0]),
-            0.0,
-            &[3.0],
-            &mut out,
-        );
+        let out = from_rest(&flight, &longer, &att, &[3.0]);
         let h0 = (p.cable_length_m.powi(2) - 0.81).sqrt();
         let h1 = ((p.cable_length_m + 0.05).powi(2) - 0.81).sqrt();
         let drop = out.states[0].pos.z - flight.load_pos[0].z;
