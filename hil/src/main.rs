@@ -203,7 +203,6 @@ fn daemon(config: &std::path::Path) -> ExitCode {
     }
 }
 
-/// A reader that closed the pipe (`| head`) is not an error.
 /// Runs `job` on a directory (`dir`, else a temporary one removed when done) and prints the JSON
 /// it returns; `command` names the subcommand in an error.
 fn json_in_dir(
@@ -236,6 +235,7 @@ fn json_in_dir(
     }
 }
 
+/// A reader that closed the pipe (`| head`) is not an error.
 fn broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()
         .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)

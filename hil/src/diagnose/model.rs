@@ -298,15 +298,13 @@ pub fn predict(
     let mut impulse = vec![Vector3::zeros(); attachments.len()];
     let mut interval_start = t0_s;
     // The other half rides on the drone end: its weight, and its inertia as the drone accelerates.
-    let drone_share_of_cable_mass = 0.5 * cable_mass;
-    let half_cable_weight = Vector3::new(0.0, 0.0, 0.5 * cable_mass * GRAVITY_M_S2);
-    let drone_velocities = |drones: &mut super::flight::DroneCursor<'_>, t: f64| -> Vec<Vector3<f64>> {
+    let half_cable_mass = 0.5 * cable_mass;
+    let half_cable_weight = Vector3::new(0.0, 0.0, half_cable_mass * GRAVITY_M_S2);
+    // Each drone's velocity where the current interval began (for the riding half's inertia).
+    let mut interval_start_vel: Vec<Vector3<f64>> = if half_cable_mass > 0.0 {
         (0..attachments.len())
-            .map(|i| drones.at(i, t + params.sensor_latency_s).vel)
+            .map(|i| drones.at(i, t0_s + params.sensor_latency_s).vel)
             .collect()
-    };
-    let mut interval_start_vel = if drone_share_of_cable_mass > 0.0 {
-        drone_velocities(&mut drones, t0_s)
     } else {
         Vec::new()
     };
@@ -373,12 +371,11 @@ pub fn predict(
             t += h;
         }
         states.push(state);
-        if drone_share_of_cable_mass > 0.0 {
-            let end_vel = drone_velocities(&mut drones, target);
-            for (j, (v0, v1)) in impulse.iter_mut().zip(interval_start_vel.iter().zip(&end_vel)) {
-                *j -= (v1 - v0) * drone_share_of_cable_mass;
-            }
-            interval_start_vel = end_vel;
+        // Empty without cable mass: nothing to do.
+        for (i, (j, v0)) in impulse.iter_mut().zip(interval_start_vel.iter_mut()).enumerate() {
+            let v1 = drones.at(i, target + params.sensor_latency_s).vel;
+            *j -= (v1 - *v0) * half_cable_mass;
+            *v0 = v1;
         }
         let span = target - interval_start;
         for j in &mut impulse {
