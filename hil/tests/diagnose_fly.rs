@@ -48,11 +48,13 @@ fn assert_position_shrink(d: &Diagnosis) {
     );
 }
 
-/// A scored channel: the load's position (m) or the drones' force balance (N).
+/// A scored channel: the load's position (m) or the drones' force balance (N) across their thrust
+/// or along it.
 #[derive(Debug, Clone, Copy)]
 enum Channel {
     LoadPosition,
     DroneForce,
+    DroneThrust,
 }
 
 impl Channel {
@@ -60,6 +62,7 @@ impl Channel {
         match self {
             Channel::LoadPosition => gap.load_pos_rms_m,
             Channel::DroneForce => gap.drone_force_rms_n.expect("a force channel"),
+            Channel::DroneThrust => gap.drone_thrust_rms_n.expect("a thrust channel"),
         }
     }
 
@@ -67,6 +70,7 @@ impl Channel {
         match self {
             Channel::LoadPosition => d.noise_floor.load_pos_rms_m,
             Channel::DroneForce => d.noise_floor.drone_force_rms_n.expect("a force channel"),
+            Channel::DroneThrust => d.noise_floor.drone_thrust_rms_n.expect("a thrust channel"),
         }
     }
 }
@@ -203,6 +207,17 @@ fn rotor_drag_is_found_from_the_drones_force_balance() {
     let truth = 4.0 * (hover_thrust_n / x500.thrust_coeff).sqrt() * per_rotor;
     assert_found(&d, "drone_drag", "drone_drag_n_s_m", truth);
     assert_eq!(d.selected.first().copied(), Some("drone_drag"));
+}
+
+#[test]
+fn weak_rotors_are_found_from_the_thrust_their_autopilots_logged() {
+    // Rotors giving 10 % less than asked for (a sagging battery): the autopilots ask for more, and
+    // their logged thrust setpoints, in newtons of their rotors' CA_ROTORn_CT, outweigh what the
+    // drones' motion and their cables need. The load's pose does not show it at all.
+    let d = diagnosed("thrust_scale", "thrust_scale = 0.9", 91);
+    assert_found(&d, "thrust_scale", "thrust_scale", 0.9);
+    assert_eq!(d.selected.first().copied(), Some("thrust_scale"));
+    assert_shrink_above_floor(&d, Channel::DroneThrust);
 }
 
 #[test]

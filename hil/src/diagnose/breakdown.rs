@@ -9,7 +9,7 @@ use super::evaluate::{Replay, Residuals, residuals};
 use super::flight::{Flight, Track, TrackNoise};
 use super::model::Params;
 
-const CHANNELS: [&str; 7] = [
+const CHANNELS: [&str; 8] = [
     "load_pos_north",
     "load_pos_east",
     "load_pos_down",
@@ -17,13 +17,15 @@ const CHANNELS: [&str; 7] = [
     "load_att_pitch",
     "load_att_yaw",
     "drone_force",
+    "drone_thrust",
 ];
-/// Which residual energy a channel shares in: position, attitude, the drones' force balance.
-const KIND: [usize; 7] = [0, 0, 0, 1, 1, 1, 2];
+/// Which residual energy a channel shares in: position, attitude, the drones' force balance
+/// across their thrust, and along it.
+const KIND: [usize; 8] = [0, 0, 0, 1, 1, 1, 2, 3];
 
 /// One channel in one phase: its share of the residual energy of its kind (position channels
 /// share the squared position error, attitude channels the squared attitude error, and the
-/// drones' force balance, where it is scored, its own).
+/// drones' force balance across and along their thrust, where each is scored, its own).
 #[derive(Debug, Clone, Serialize)]
 pub struct Share {
     pub channel: &'static str,
@@ -36,17 +38,22 @@ pub struct Share {
 
 /// Channel x phase shares, largest first.
 pub fn shares(flights: &[Flight], res: &Residuals) -> Vec<Share> {
-    // The force channel, last in the table, only where it is scored.
-    let channels = CHANNELS.len() - usize::from(!res.has_force_channel);
+    // The force channels only where they are scored.
+    let scored = |c: usize| match KIND[c] {
+        2 => res.has_force_channel,
+        3 => res.has_thrust_channel,
+        _ => true,
+    };
     let mut sums: BTreeMap<(&'static str, usize), (f64, usize)> = BTreeMap::new();
-    let mut totals = [0.0; 3];
+    let mut totals = [0.0; 4];
     for r in &res.samples {
         let phase = flights[r.flight].phase[r.sample];
-        for c in 0..channels {
+        for c in (0..CHANNELS.len()).filter(|&c| scored(c) && (KIND[c] < 2 || r.force_scored)) {
             let squared = match c {
                 0..3 => r.pos_m[c].powi(2),
                 3..6 => r.att_rad[c - 3].powi(2),
-                _ => r.drone_force_sq_n2,
+                6 => r.drone_force_sq_n2,
+                _ => r.drone_thrust_sq_n2,
             };
             let e = sums.entry((phase, c)).or_default();
             e.0 += squared;
@@ -219,7 +226,7 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
         .map(|(i, f)| f.with_noise(load_sigma[i], &drone_noise[i], NOISE_SEED + i as u64))
         .collect();
     let shaken = residuals(&noisy, params, replay);
-    let (mut pos, mut att, mut force, mut n) = (0.0, 0.0, 0.0, 0usize);
+    let (mut pos, mut att, mut force, mut thrust, mut n, mut n_force) = (0.0, 0.0, 0.0, 0.0, 0usize, 0usize);
     // The same windows start at the same samples: the targets are untouched.
     for (a, b) in clean.samples.iter().zip(&shaken.samples) {
         if (a.flight, a.sample) != (b.flight, b.sample) {
@@ -229,9 +236,12 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
         att += (a.att_rad - b.att_rad).norm_squared();
         // Only squared force residuals are kept: the added noise adds its square on average.
         force += b.drone_force_sq_n2 - a.drone_force_sq_n2;
+        thrust += b.drone_thrust_sq_n2 - a.drone_thrust_sq_n2;
         n += 1;
+        n_force += usize::from(a.force_scored);
     }
     let n = n.max(1) as f64;
+    let n_force = n_force.max(1) as f64;
     let mean = |v: &[f64]| {
         if v.is_empty() {
             0.0
@@ -242,7 +252,8 @@ pub fn noise_floor(flights: &[Flight], params: &Params, clean: &Residuals, repla
     super::NoiseFloor {
         load_pos_rms_m: (pos / n).sqrt(),
         load_att_rms_deg: (att / n).sqrt().to_degrees(),
-        drone_force_rms_n: clean.has_force_channel.then(|| (force / n).max(0.0).sqrt()),
+        drone_force_rms_n: clean.has_force_channel.then(|| (force / n_force).max(0.0).sqrt()),
+        drone_thrust_rms_n: clean.has_thrust_channel.then(|| (thrust / n_force).max(0.0).sqrt()),
         position_sigma_m: mean(&load_sigma),
         drone_position_sigma_m: mean(&drone_noise.concat().iter().map(|n| n.position_m).collect::<Vec<_>>()),
     }
@@ -271,11 +282,14 @@ mod tests {
             pos_m: Vector3::new(north, 0.0, 0.0),
             att_rad: Vector3::new(0.0, 0.0, 0.01),
             drone_force_sq_n2: force_n * force_n,
+            drone_thrust_sq_n2: 0.25 * force_n * force_n,
+            force_scored: true,
         };
         let mut res = Residuals {
             samples: vec![sample(1, 0.1, 1.0), sample(6, 0.3, 3.0)],
             windows: vec![1],
             has_force_channel: true,
+            has_thrust_channel: true,
         };
         let found = |out: &[Share], channel: &str, phase: &str| {
             out.iter().find(|s| s.channel == channel && s.phase == phase).cloned()
@@ -285,9 +299,14 @@ mod tests {
         assert!((mission.share - 0.9).abs() < 1e-12 && (mission.rms - 0.3).abs() < 1e-12);
         let force = found(&out, "drone_force", "MISSION").unwrap();
         assert!((force.share - 0.9).abs() < 1e-12 && (force.rms - 3.0).abs() < 1e-12);
+        let thrust = found(&out, "drone_thrust", "MISSION").unwrap();
+        assert!((thrust.share - 0.9).abs() < 1e-12 && (thrust.rms - 1.5).abs() < 1e-12);
         let yaw = found(&out, "load_att_yaw", "HOLD").unwrap();
         assert!((yaw.share - 0.5).abs() < 1e-12 && (yaw.rms - 0.01f64.to_degrees()).abs() < 1e-9);
-        // Without the drones' mass there is no force channel to share out.
+        // Without the thrust logged there is no thrust channel, without the drones' mass neither.
+        res.has_thrust_channel = false;
+        assert!(found(&shares(&[flight.clone()], &res), "drone_thrust", "MISSION").is_none());
+        assert!(found(&shares(&[flight.clone()], &res), "drone_force", "MISSION").is_some());
         res.has_force_channel = false;
         assert!(found(&shares(&[flight], &res), "drone_force", "MISSION").is_none());
     }

@@ -18,7 +18,8 @@ pub struct ParamSpec {
 pub struct Effect {
     pub name: &'static str,
     pub params: &'static [ParamSpec],
-    /// Why it may be unidentifiable on replays driven by the drones' measured motion.
+    /// Acts on the drones only: the load's prediction does not depend on it (the drones' measured
+    /// motion is the replay's input), only their force balance, without which it is unidentifiable.
     pub drone_side: bool,
 }
 

@@ -42,17 +42,26 @@ pub struct Residual {
     /// the force the cables must have exerted on each drone, from its measured motion and attitude,
     /// against the model's, both in the plane across the drone's thrust.
     pub drone_force_sq_n2: f64,
+    /// The same balance along the thrust, N^2, where the log holds the thrust the autopilots
+    /// asked for (else zero): a channel of its own, as its noise (the thrust setpoint's, sampled)
+    /// is not the balance's across the thrust.
+    pub drone_thrust_sq_n2: f64,
+    /// Whether the two are scored here: only once their average spans FORCE_AVERAGE_S of the
+    /// window, the restart's transient in the model's cable tensions rung down.
+    pub force_scored: bool,
 }
 
 /// The gap of the contract: RMS load position and attitude error; drone positions are the
 /// replay's input here, so there is no drone gap (null). The drones' force balance is, where
-/// their mass is known: RMS per drone of its force residual.
+/// their mass is known: RMS per drone of its force residual across the thrust and, where the
+/// thrust is logged, along it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Gap {
     pub load_pos_rms_m: f64,
     pub load_att_rms_deg: f64,
     pub drone_pos_rms_m: Option<f64>,
     pub drone_force_rms_n: Option<f64>,
+    pub drone_thrust_rms_n: Option<f64>,
 }
 
 /// All residuals of a set of flights under one parameter set.
@@ -61,23 +70,33 @@ pub struct Residuals {
     pub samples: Vec<Residual>,
     /// Window count per flight.
     pub windows: Vec<usize>,
-    /// Whether the drones' force balance was scored (their mass is known).
+    /// Whether the drones' force balance was scored (their mass is known)...
     pub has_force_channel: bool,
+    /// ... and along their thrust (some flight logged it).
+    pub has_thrust_channel: bool,
 }
 
 /// Metres of position error an attitude error of one radian weighs as in the fit's cost: the
 /// load's size, so a tilt counts like the displacement of its edge.
 pub const ATT_WEIGHT_M_PER_RAD: f64 = 0.3;
-/// Metres a newton of drone force residual weighs as: 0.05 N (about the force floor of drones
-/// flown on 3 mm-noisy odometry, whose velocities give their acceleration) like 2.5 mm of load
-/// position, itself about half the position floor of such flights.
+/// Metres a newton of drone force residual weighs as: 0.05 N (about twice the force floor of
+/// drones flown on 3 mm-noisy odometry, whose velocities give their acceleration) like 2.5 mm of
+/// load position, itself about half the position floor of such flights.
 pub const FORCE_WEIGHT_M_PER_N: f64 = 0.05;
+/// The same along the thrust: 0.1 N, about twice its floor (0.05 N with the thrust setpoint logged
+/// at 50 Hz, as PX4 logs it: the setpoint's jitter, sampled, averages out over FORCE_AVERAGE_S
+/// only that far), like 2.5 mm of load position.
+pub const THRUST_WEIGHT_M_PER_N: f64 = 0.025;
+
+/// Entries per sample in [`Residuals::vector`].
+pub const RESIDUAL_VECTOR_LEN: usize = 8;
 
 /// One sample's contribution to the fit's cost.
 fn sample_cost(r: &Residual) -> f64 {
     r.pos_m.norm_squared()
         + (ATT_WEIGHT_M_PER_RAD * r.att_rad.norm()).powi(2)
         + FORCE_WEIGHT_M_PER_N.powi(2) * r.drone_force_sq_n2
+        + THRUST_WEIGHT_M_PER_N.powi(2) * r.drone_thrust_sq_n2
 }
 
 impl Residuals {
@@ -85,12 +104,16 @@ impl Residuals {
         let n = self.samples.len().max(1) as f64;
         let pos = self.samples.iter().map(|r| r.pos_m.norm_squared()).sum::<f64>() / n;
         let att = self.samples.iter().map(|r| r.att_rad.norm_squared()).sum::<f64>() / n;
-        let force = self.samples.iter().map(|r| r.drone_force_sq_n2).sum::<f64>() / n;
+        let scored = self.samples.iter().filter(|r| r.force_scored);
+        let n_force = scored.clone().count().max(1) as f64;
+        let force = scored.clone().map(|r| r.drone_force_sq_n2).sum::<f64>() / n_force;
+        let thrust = scored.map(|r| r.drone_thrust_sq_n2).sum::<f64>() / n_force;
         Gap {
             load_pos_rms_m: pos.sqrt(),
             load_att_rms_deg: att.sqrt().to_degrees(),
             drone_pos_rms_m: None,
             drone_force_rms_n: self.has_force_channel.then(|| force.sqrt()),
+            drone_thrust_rms_n: self.has_thrust_channel.then(|| thrust.sqrt()),
         }
     }
 
@@ -101,7 +124,7 @@ impl Residuals {
     }
 
     /// The residuals as one vector whose squared norm is [`Residuals::cost`]: per sample its
-    /// position, weighted attitude and weighted force residual, over the square root of the count.
+    /// position, weighted attitude and weighted force residuals, over the square root of the count.
     pub fn vector(&self) -> nalgebra::DVector<f64> {
         self.vector_where(|_| true)
     }
@@ -110,11 +133,12 @@ impl Residuals {
     pub fn vector_where(&self, keep: impl Fn(&Residual) -> bool) -> nalgebra::DVector<f64> {
         let kept: Vec<&Residual> = self.samples.iter().filter(|r| keep(r)).collect();
         let norm = 1.0 / (kept.len().max(1) as f64).sqrt();
-        let mut v = Vec::with_capacity(7 * kept.len());
+        let mut v = Vec::with_capacity(RESIDUAL_VECTOR_LEN * kept.len());
         for r in kept {
             v.extend(r.pos_m.iter().copied());
             v.extend(r.att_rad.iter().map(|a| ATT_WEIGHT_M_PER_RAD * a));
             v.push(FORCE_WEIGHT_M_PER_N * r.drone_force_sq_n2.max(0.0).sqrt());
+            v.push(THRUST_WEIGHT_M_PER_N * r.drone_thrust_sq_n2.max(0.0).sqrt());
         }
         nalgebra::DVector::from_vec(v) * norm
     }
@@ -180,12 +204,77 @@ pub fn window_starts(flight: &Flight, replay: &Replay) -> Vec<usize> {
 /// replayed on every core, in contiguous runs joined in order: the result does not depend on
 /// how many threads there were.
 pub fn residuals(flights: &[Flight], params: &Params, replay: &Replay) -> Residuals {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    residuals_on(flights, params, replay, threads)
+    residuals_on(flights, params, replay, available_threads())
+}
+
+fn available_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: usize) -> Residuals {
+    let (tasks, windows) = windows_of(flights, replay);
     let attachments: Vec<Vec<Vector3<f64>>> = flights.iter().map(|f| attachment_points(f, params)).collect();
+    let samples = in_parallel(&tasks, threads, |chunk| {
+        let mut samples = Vec::new();
+        let mut run = WindowRun::default();
+        for window in chunk {
+            let f = window.flight;
+            run.replay(&flights[f], params, &attachments[f], replay, window);
+            score(&flights[f], params, window, &run, &mut samples);
+        }
+        samples
+    });
+    residuals_from(flights, params, samples, windows)
+}
+
+/// The model's replays of every window of some flights under one parameter set, kept: a parameter
+/// set that differs only in drone-side effects (the drones' thrust scale and rotor drag, which
+/// only their force balance feels) is scored on them ([`Replayed::residuals`]) without replaying.
+pub struct Replayed {
+    runs: Vec<(Window, WindowRun)>,
+    windows: Vec<usize>,
+}
+
+impl Replayed {
+    pub fn new(flights: &[Flight], params: &Params, replay: &Replay) -> Self {
+        let (tasks, windows) = windows_of(flights, replay);
+        let attachments: Vec<Vec<Vector3<f64>>> = flights.iter().map(|f| attachment_points(f, params)).collect();
+        let runs = in_parallel(&tasks, available_threads(), |chunk| {
+            chunk
+                .iter()
+                .map(|window| {
+                    let mut run = WindowRun::default();
+                    let f = window.flight;
+                    run.replay(&flights[f], params, &attachments[f], replay, window);
+                    (*window, run)
+                })
+                .collect()
+        });
+        Self { runs, windows }
+    }
+
+    /// The residuals of `params` on the `flights` these replays were made of; `params` must
+    /// differ from theirs in drone-side effects only.
+    pub fn residuals(&self, flights: &[Flight], params: &Params) -> Residuals {
+        let mut samples = Vec::new();
+        for (window, run) in &self.runs {
+            score(&flights[window.flight], params, window, run, &mut samples);
+        }
+        residuals_from(flights, params, samples, self.windows.clone())
+    }
+}
+
+fn residuals_from(flights: &[Flight], params: &Params, samples: Vec<Residual>, windows: Vec<usize>) -> Residuals {
+    Residuals {
+        samples,
+        windows,
+        has_force_channel: params.has_force_channel(),
+        has_thrust_channel: params.has_force_channel() && flights.iter().any(|f| !f.drone_thrust.is_empty()),
+    }
+}
+
+/// The restart windows of `flights`, in order, and how many each flight has.
+fn windows_of(flights: &[Flight], replay: &Replay) -> (Vec<Window>, Vec<usize>) {
     let mut windows = Vec::with_capacity(flights.len());
     let mut tasks = Vec::new();
     for (f, flight) in flights.iter().enumerate() {
@@ -197,96 +286,95 @@ fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: u
             start,
         }));
     }
+    (tasks, windows)
+}
+
+/// `run` over contiguous chunks of `tasks` on up to `threads` threads, the results joined in order.
+fn in_parallel<T: Send>(tasks: &[Window], threads: usize, run: impl Fn(&[Window]) -> Vec<T> + Sync) -> Vec<T> {
     let threads = threads.clamp(1, tasks.len().max(1));
-    let run = |chunk: &[Window]| {
-        let mut samples = Vec::new();
-        let mut scratch = Scratch::default();
-        for window in chunk {
-            let f = window.flight;
-            window_residuals(
-                &flights[f],
-                params,
-                &attachments[f],
-                replay,
-                window,
-                &mut scratch,
-                &mut samples,
-            );
-        }
-        samples
-    };
-    let chunk_len = tasks.len().div_ceil(threads).max(1);
-    let samples = if threads <= 1 {
-        run(&tasks)
-    } else {
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = tasks
-                .chunks(chunk_len)
-                .map(|chunk| scope.spawn(move || run(chunk)))
-                .collect();
-            let mut all = Vec::new();
-            for h in handles {
-                // A panic in a replay thread is a bug: pass it on.
-                all.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
-            }
-            all
-        })
-    };
-    Residuals {
-        samples,
-        windows,
-        has_force_channel: params.has_force_channel(),
+    if threads <= 1 {
+        return run(tasks);
     }
+    let chunk_len = tasks.len().div_ceil(threads).max(1);
+    let run = &run;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = tasks
+            .chunks(chunk_len)
+            .map(|chunk| scope.spawn(move || run(chunk)))
+            .collect();
+        let mut all = Vec::new();
+        for h in handles {
+            // A panic in a replay thread is a bug: pass it on.
+            all.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        }
+        all
+    })
 }
 
 /// One restart window: which flight, its number there, its first sample.
+#[derive(Debug, Clone, Copy)]
 struct Window {
     flight: usize,
     index: usize,
     start: usize,
 }
 
-/// Buffers one thread reuses from window to window.
+/// One window's replay: the samples it scores (and their times), the model's prediction at them.
 #[derive(Default)]
-struct Scratch {
+struct WindowRun {
     times: Vec<f64>,
     indices: Vec<usize>,
     out: Prediction,
 }
 
-/// One restart window: the model from the logged state at its first sample for
-/// `replay.window_s`, against the logged load.
-fn window_residuals(
-    flight: &Flight,
-    params: &Params,
-    attachments: &[Vector3<f64>],
-    replay: &Replay,
-    window: &Window,
-    scratch: &mut Scratch,
-    samples: &mut Vec<Residual>,
-) {
-    let Scratch { times, indices, out } = scratch;
-    let k0 = window.start;
-    let t0 = flight.t_s[k0];
-    times.clear();
-    indices.clear();
-    for k in scored_samples(flight, replay, k0) {
-        times.push(flight.t_s[k]);
-        indices.push(k);
+impl WindowRun {
+    /// The model from the logged state at the window's first sample for `replay.window_s`
+    /// (the buffers reused).
+    fn replay(
+        &mut self,
+        flight: &Flight,
+        params: &Params,
+        attachments: &[Vector3<f64>],
+        replay: &Replay,
+        window: &Window,
+    ) {
+        let k0 = window.start;
+        self.times.clear();
+        self.indices.clear();
+        for k in scored_samples(flight, replay, k0) {
+            self.times.push(flight.t_s[k]);
+            self.indices.push(k);
+        }
+        let start = restart_state(flight, params, attachments, k0);
+        predict(
+            flight,
+            params,
+            attachments,
+            start,
+            flight.t_s[k0],
+            &self.times,
+            &mut self.out,
+        );
     }
-    let start = restart_state(flight, params, attachments, k0);
-    predict(flight, params, attachments, start, t0, times, out);
+}
+
+/// A window's replay against the logged load and the drones' force balance.
+fn score(flight: &Flight, params: &Params, window: &Window, run: &WindowRun, samples: &mut Vec<Residual>) {
+    let WindowRun { indices, out, .. } = run;
     let drones = flight.drones();
     let mut cursor = flight.drone_cursor();
-    let mut previous_t = t0;
+    let t_start = flight.t_s[window.start];
+    let mut previous_t = t_start;
     // Each interval's force residual per drone (its end, its span, the residual), the window's
     // last FORCE_AVERAGE_S of them.
-    let mut recent: Vec<(f64, f64, Vector3<f64>)> = Vec::new();
-    let mut means = vec![(0.0, Vector3::zeros()); drones];
+    let mut recent: Vec<(f64, f64, ForceResidual)> = Vec::new();
+    let mut means = vec![(0.0, ForceResidual::default()); drones];
     for (j, (state, &k)) in out.states.iter().zip(indices.iter()).enumerate() {
         let err = flight.load_att[k].inverse() * state.att;
         let t = flight.t_s[k];
-        let drone_force_sq_n2 = if params.has_force_channel() {
+        let (mut drone_force_sq_n2, mut drone_thrust_sq_n2) = (0.0, 0.0);
+        let force_scored = params.has_force_channel() && t - t_start >= FORCE_AVERAGE_S - 1e-9;
+        if params.has_force_channel() {
             recent.retain(|&(end, _, _)| end > t - FORCE_AVERAGE_S + 1e-9);
             for i in 0..drones {
                 let modelled = out.drone_forces[j * drones + i];
@@ -294,20 +382,23 @@ fn window_residuals(
                 recent.push((t, t - previous_t, r));
             }
             // Intervals ending together belong to the drones in order.
-            means.fill((0.0, Vector3::zeros()));
-            for (n, &(_, span, r)) in recent.iter().enumerate() {
+            means.fill((0.0, ForceResidual::default()));
+            for (n, (_, span, r)) in recent.iter().enumerate() {
                 let (weight, total) = &mut means[n % drones];
                 *weight += span;
-                *total += r * span;
+                total.across += r.across * *span;
+                total.along += r.along * *span;
             }
-            means
-                .iter()
-                .map(|(w, r)| if *w > 0.0 { (r / *w).norm_squared() } else { 0.0 })
-                .sum::<f64>()
-                / drones.max(1) as f64
-        } else {
-            0.0
-        };
+            for (w, r) in means.iter().filter(|(w, _)| *w > 0.0) {
+                drone_force_sq_n2 += (r.across / *w).norm_squared();
+                drone_thrust_sq_n2 += (r.along / *w).powi(2);
+            }
+            drone_force_sq_n2 /= drones.max(1) as f64;
+            drone_thrust_sq_n2 /= drones.max(1) as f64;
+        }
+        if !force_scored {
+            (drone_force_sq_n2, drone_thrust_sq_n2) = (0.0, 0.0);
+        }
         previous_t = t;
         samples.push(Residual {
             flight: window.flight,
@@ -316,6 +407,8 @@ fn window_residuals(
             pos_m: state.pos - flight.load_pos[k],
             att_rad: err.scaled_axis(),
             drone_force_sq_n2,
+            drone_thrust_sq_n2,
+            force_scored,
         });
     }
 }
@@ -325,10 +418,11 @@ fn window_residuals(
 /// replay cannot follow (the drones' and cables' fast motion) and the velocities' noise average out.
 const FORCE_AVERAGE_S: f64 = 0.5;
 
-/// Drone i's force balance over (t0, t1]: m a = -f b3 + m g e3 + F_cable + F_drag, with the
-/// thrust f unknown, holds across the thrust axis b3. The measured side is the mean acceleration
-/// (the velocity change of the drone's spline) and the smoothed thrust axis at the interval's
-/// middle; the model's is the mean cable force `cable` plus rotor drag. Model minus measured.
+/// Drone i's force balance over (t0, t1]: m a = -f b3 + m g e3 + F_cable + F_drag. The measured
+/// side is the mean acceleration (the velocity change of the drone's spline) and the smoothed
+/// thrust axis b3 at the interval's middle; the model's is the mean cable force `cable`, rotor
+/// drag and, where the log holds the thrust f asked for, that times the thrust scale. Without f
+/// the balance holds only across b3. Model minus measured.
 fn force_residual(
     cursor: &mut DroneCursor<'_>,
     params: &Params,
@@ -336,25 +430,41 @@ fn force_residual(
     t0: f64,
     t1: f64,
     cable: &Vector3<f64>,
-) -> Vector3<f64> {
+) -> ForceResidual {
     // Logged drone states lag the truth by the latency, as in the model.
     let lag = params.sensor_latency_s;
     let (a, b) = (cursor.at(i, t0 + lag), cursor.at(i, t1 + lag));
     let mid_t = 0.5 * (t0 + t1) + lag;
     let mid = cursor.at(i, mid_t);
     let b3 = cursor.thrust_axis(i, mid_t);
-    let across = |v: Vector3<f64>| v - b3 * b3.dot(&v);
     let acc = (b.vel - a.vel) / (t1 - t0).max(1e-6);
     let measured = (acc - Vector3::z() * GRAVITY_M_S2) * params.drone_mass_kg;
     let air = mid.vel - Vector3::from(params.wind_ned_m_s);
     let modelled = cable - air * params.drone_drag_n_s_m;
-    across(modelled - measured)
+    let r = modelled - measured;
+    let along = b3.dot(&r);
+    ForceResidual {
+        across: r - b3 * along,
+        // The thrust was logged when it was asked for: it does not lag with the states.
+        along: cursor
+            .mean_thrust_n(i, t0, t1)
+            .map_or(0.0, |f| along - f * params.thrust_scale),
+    }
+}
+
+/// A drone's force residual across its thrust axis (N, NED) and along it (N, zero where the
+/// thrust is not logged).
+#[derive(Debug, Clone, Copy, Default)]
+struct ForceResidual {
+    across: Vector3<f64>,
+    along: f64,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::diagnose::model::tests::hovering_flight;
+    use crate::diagnose::thrust::ThrustTrack;
 
     #[test]
     fn residuals_do_not_depend_on_the_thread_count() {
@@ -377,7 +487,7 @@ mod tests {
         );
         // The vector the catch-all is trained on is the same cost, channel for channel.
         let v = one.vector();
-        assert_eq!(v.len(), 7 * one.samples.len());
+        assert_eq!(v.len(), RESIDUAL_VECTOR_LEN * one.samples.len());
         assert!(
             (v.norm_squared() - one.cost()).abs() <= 1e-12 * one.cost(),
             "{} vs {}",
@@ -394,6 +504,12 @@ mod tests {
             });
             assert!(same, "{threads} threads");
         }
+    }
+
+    /// Whether a residual is half a second into its window, the cables' stretch settled.
+    fn settled(flight: &Flight, replay: &Replay, r: &Residual) -> bool {
+        let starts = window_starts(flight, replay);
+        flight.t_s[r.sample] - flight.t_s[starts[r.window]] > 0.5
     }
 
     /// Hovering drones held still, tilted as their force balance needs (`tilted`) or level.
@@ -426,17 +542,13 @@ mod tests {
             ..Params::musls_rig()
         };
         let replay = Replay::default();
-        let settled = |flight: &Flight, r: &Residual| {
-            let starts = window_starts(flight, &replay);
-            flight.t_s[r.sample] - flight.t_s[starts[r.window]] > 0.5
-        };
         // Tilted as the cable's pull needs: nothing left once the cable's stretch has settled.
         let (flight, _) = hover_with_drone_tilt(&p, true);
         let res = residuals_on(std::slice::from_ref(&flight), &p, &replay, 1);
         let worst = res
             .samples
             .iter()
-            .filter(|r| settled(&flight, r))
+            .filter(|r| settled(&flight, &replay, r))
             .map(|r| r.drone_force_sq_n2.sqrt())
             .fold(0.0, f64::max);
         assert!(worst < 0.02, "{worst} N left on a balanced drone");
@@ -444,12 +556,114 @@ mod tests {
         let (flight, forces) = hover_with_drone_tilt(&p, false);
         let horizontal = forces[0].xy().norm();
         let res = residuals_on(std::slice::from_ref(&flight), &p, &replay, 1);
-        for r in res.samples.iter().filter(|r| settled(&flight, r)) {
+        for r in res.samples.iter().filter(|r| settled(&flight, &replay, r)) {
             let n = r.drone_force_sq_n2.sqrt();
             assert!(
                 (n / horizontal - 1.0).abs() < 0.01,
                 "{n} N, the cable pulls {horizontal} N across"
             );
         }
+    }
+
+    #[test]
+    fn kept_replays_score_a_drone_side_effect_as_a_fresh_replay_does() {
+        let p = Params {
+            drone_mass_kg: 2.0,
+            ..Params::musls_rig()
+        };
+        let (mut flight, _) = hover_with_drone_tilt(&p, true);
+        // Off its equilibrium, so the load swings, and a thrust logged.
+        for (k, pos) in flight.load_pos.iter_mut().enumerate() {
+            pos.y += 0.03 * (k as f64 * 0.2).sin();
+        }
+        let mut flight = flight.with_tracks_from_samples();
+        let times: Vec<f64> = (0..=200).map(|k| k as f64 * 0.05).collect();
+        flight.drone_thrust = vec![ThrustTrack::from_samples(&times, &vec![25.0; times.len()]); 3];
+        let flights = [flight];
+        let replay = Replay::default();
+        let kept = Replayed::new(&flights, &p, &replay);
+        let key = |r: &Residual| {
+            (
+                r.flight,
+                r.window,
+                r.sample,
+                r.pos_m,
+                r.att_rad,
+                r.drone_force_sq_n2,
+                r.drone_thrust_sq_n2,
+            )
+        };
+        for changed in [
+            Params {
+                thrust_scale: 0.8,
+                ..p.clone()
+            },
+            Params {
+                drone_drag_n_s_m: 0.5,
+                ..p.clone()
+            },
+        ] {
+            let fresh = residuals(&flights, &changed, &replay);
+            let scored = kept.residuals(&flights, &changed);
+            assert_eq!(scored.windows, fresh.windows);
+            assert!(scored.samples.iter().map(key).eq(fresh.samples.iter().map(key)));
+            assert!(scored.has_thrust_channel);
+        }
+        let base = kept.residuals(&flights, &p).cost();
+        let weak = kept
+            .residuals(
+                &flights,
+                &Params {
+                    thrust_scale: 0.8,
+                    ..p.clone()
+                },
+            )
+            .cost();
+        assert!(weak != base, "the thrust scale is felt");
+    }
+
+    #[test]
+    fn a_logged_thrust_balances_along_the_axis_too_and_shows_its_scale() {
+        let p = Params {
+            drone_mass_kg: 2.0,
+            ..Params::musls_rig()
+        };
+        let replay = Replay::default();
+        let (mut flight, forces) = hover_with_drone_tilt(&p, true);
+        // The thrust each drone needs, logged at 50 Hz over the whole flight.
+        let times: Vec<f64> = (0..=(flight.duration_s() * 50.0).ceil() as usize)
+            .map(|k| flight.t_s[0] + k as f64 * 0.02)
+            .collect();
+        let needed: Vec<f64> = forces
+            .iter()
+            .map(|f| (Vector3::z() * (p.drone_mass_kg * GRAVITY_M_S2) + f).norm())
+            .collect();
+        flight.drone_thrust = needed
+            .iter()
+            .map(|&f| ThrustTrack::from_samples(&times, &vec![f; times.len()]))
+            .collect();
+        // The worst settled residual across the thrust axis and along it.
+        let worst = |p: &Params| {
+            let res = residuals_on(std::slice::from_ref(&flight), p, &replay, 1);
+            assert!(res.has_thrust_channel);
+            res.samples
+                .iter()
+                .filter(|r| settled(&flight, &replay, r))
+                .map(|r| (r.drone_force_sq_n2.sqrt(), r.drone_thrust_sq_n2.sqrt()))
+                .fold((0.0, 0.0), |(a, b), (x, y)| (f64::max(a, x), f64::max(b, y)))
+        };
+        let (across, along) = worst(&p);
+        assert!(
+            across < 0.02 && along < 0.02,
+            "{across} N, {along} N left on a balanced drone"
+        );
+        // Rotors giving 10 % less than asked for leave a tenth of the thrust unbalanced, along it.
+        let (across, weak) = worst(&Params {
+            thrust_scale: 0.9,
+            ..p.clone()
+        });
+        assert!(across < 0.02, "{across} N across");
+        let expected = 0.1 * needed.iter().map(|f| f * f).sum::<f64>().sqrt() / 3f64.sqrt();
+        assert!((weak / expected - 1.0).abs() < 0.01, "{weak} N against {expected} N");
     }
 }

@@ -11,6 +11,7 @@ use slung_proto::ulog::file::{Dataset, UlogFile, Value};
 
 use super::model::Params;
 use super::smoothing::{local_cubic_with_velocity, local_quadratic};
+use super::thrust::ThrustTrack;
 use crate::fly::DRONE_CONFIG_INFO_KEY;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -308,14 +309,21 @@ struct DroneSegment {
 
 impl DroneSegment {
     fn at(&self, t: f64) -> DroneState {
+        let (pos, vel) = self.motion(t);
         let s = ((t - self.t0) / self.h).clamp(0.0, 1.0);
-        let [c0, c1, c2, c3] = &self.c;
-        let pos = c0 + (c1 + (c2 + c3 * s) * s) * s;
-        let vel = (c1 + (c2 * 2.0 + c3 * (3.0 * s)) * s) / self.h;
         // Normalised linear blending: between samples 0.1 s apart the rotation is small enough
         // that it matches slerp to well under a milliradian, without slerp's acos and sines.
         let att = UnitQuaternion::new_normalize(self.q0.lerp(&self.q1, s));
         DroneState { pos, vel, att }
+    }
+
+    /// Position and velocity at `t`, without the attitude.
+    fn motion(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let s = ((t - self.t0) / self.h).clamp(0.0, 1.0);
+        let [c0, c1, c2, c3] = &self.c;
+        let pos = c0 + (c1 + (c2 + c3 * s) * s) * s;
+        let vel = (c1 + (c2 * 2.0 + c3 * (3.0 * s)) * s) / self.h;
+        (pos, vel)
     }
 
     /// The smoothed thrust axis at `t` ([`Flight::drone_thrust_axis`]); only the force balance
@@ -339,9 +347,20 @@ impl DroneCursor<'_> {
         self.segment(i, t).at(t)
     }
 
+    /// Drone i's position and velocity at time t (what a model step needs when the cables hang
+    /// from the drones' centres).
+    pub fn motion(&mut self, i: usize, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+        self.segment(i, t).motion(t)
+    }
+
     /// Drone i's smoothed thrust axis at time t.
     pub fn thrust_axis(&mut self, i: usize, t: f64) -> Vector3<f64> {
         self.segment(i, t).thrust_axis(t)
+    }
+
+    /// Drone i's mean logged thrust over [t0, t1], where it is logged.
+    pub fn mean_thrust_n(&self, i: usize, t0: f64, t1: f64) -> Option<f64> {
+        self.flight.drone_thrust.get(i)?.mean_n(t0, t1)
     }
 
     fn segment(&mut self, i: usize, t: f64) -> &DroneSegment {
@@ -380,6 +399,8 @@ pub struct Flight {
     /// controller's jitter would otherwise tilt it against an acceleration that cannot follow.
     pub drone_thrust_axis: Vec<Vec<Vector3<f64>>>,
     pub drone_att: Vec<Vec<UnitQuaternion<f64>>>,
+    /// `[drone]`, the thrust the autopilot asked for, in newtons; empty where it is not logged.
+    pub drone_thrust: Vec<ThrustTrack>,
     /// Down coordinate of the load's centre when it rests on the ground.
     pub ground_z_m: f64,
     /// The rig the log says the drones were configured with (a `fly` log's), if it says.
@@ -429,6 +450,7 @@ impl Flight {
             drone_vel: vec![Vec::new(); n],
             drone_thrust_axis: vec![Vec::new(); n],
             drone_att: vec![Vec::with_capacity(log.samples.len()); n],
+            drone_thrust: Vec::new(),
             // The musls mocap frame has its origin on the floor: the resting load reads z = 0.
             ground_z_m: 0.0,
             nominal: None,
@@ -526,6 +548,14 @@ impl Flight {
             drone_vel: vec![Vec::new(); drones.len()],
             drone_thrust_axis: vec![Vec::new(); drones.len()],
             drone_att: vec![Vec::new(); drones.len()],
+            drone_thrust: (0..drones.len())
+                .map(|i| {
+                    u8::try_from(i)
+                        .ok()
+                        .and_then(|i| ThrustTrack::from_ulog(log, i))
+                        .unwrap_or_default()
+                })
+                .collect(),
             // The load rests on the ground when the log starts.
             ground_z_m: load_pos.values[0].z,
             nominal,

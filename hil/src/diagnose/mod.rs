@@ -23,6 +23,7 @@ pub mod plots;
 pub mod reference;
 pub mod report;
 pub mod smoothing;
+pub mod thrust;
 pub mod trial;
 
 use std::path::PathBuf;
@@ -31,7 +32,7 @@ use anyhow::Context;
 use serde::Serialize;
 
 use effects::{EFFECTS, Effect};
-use evaluate::{Gap, Replay, Residuals, residuals};
+use evaluate::{Gap, Replay, Replayed, Residuals, residuals};
 use flight::Flight;
 use model::Params;
 
@@ -71,8 +72,10 @@ pub struct EffectReport {
     /// Fraction of the nominal held-out position gap removed.
     pub holdout_shrink: f64,
     pub holdout_shrink_att: f64,
-    /// The same for the drones' force residual, where it is scored.
+    /// The same for the drones' force residual, where it is scored, across their thrust...
     pub holdout_shrink_force: Option<f64>,
+    /// ... and along it.
+    pub holdout_shrink_thrust: Option<f64>,
     /// The same for the fit's cost (all channels, weighted): what the effects are ranked by.
     pub holdout_shrink_cost: f64,
     pub significant: bool,
@@ -88,6 +91,7 @@ pub struct FinalReport {
     pub shrink: f64,
     pub shrink_att: f64,
     pub shrink_force: Option<f64>,
+    pub shrink_thrust: Option<f64>,
     pub params: serde_json::Map<String, serde_json::Value>,
 }
 
@@ -95,8 +99,10 @@ pub struct FinalReport {
 pub struct NoiseFloor {
     pub load_pos_rms_m: f64,
     pub load_att_rms_deg: f64,
-    /// Where the drones' force balance is scored.
+    /// Where the drones' force balance is scored: across their thrust...
     pub drone_force_rms_n: Option<f64>,
+    /// ... and along it.
+    pub drone_thrust_rms_n: Option<f64>,
     /// Per-axis position noise of the load's measurement the floor is built from (mean over the
     /// held-out flights).
     pub position_sigma_m: f64,
@@ -125,6 +131,7 @@ pub struct CatchAllReport {
     /// Fractions of the unexplained residual the learned term removes on the held-out flights.
     pub holdout_shrink: f64,
     pub holdout_shrink_force: Option<f64>,
+    pub holdout_shrink_thrust: Option<f64>,
     pub holdout_shrink_cost: f64,
     pub t_stat: f64,
     /// Whether it generalises to the held-out flights by the rule effects are selected by.
@@ -212,8 +219,8 @@ fn gains(before: f64, after: f64, floor: f64, minimum: f64) -> bool {
 }
 
 /// The selection rule: the paired t statistic `t` over the held-out windows is significant and the
-/// position gap, or the drones' force gap, falls from `before` to `after` by more than the floor
-/// allows.
+/// position gap, or one of the drones' force gaps (across or along their thrust), falls from
+/// `before` to `after` by more than the floor allows.
 fn significant_gain(t: f64, before: &Gap, after: &Gap, floor: &NoiseFloor) -> bool {
     let position = gains(
         before.load_pos_rms_m,
@@ -221,19 +228,29 @@ fn significant_gain(t: f64, before: &Gap, after: &Gap, floor: &NoiseFloor) -> bo
         floor.load_pos_rms_m,
         MIN_GAIN_M,
     );
-    let force = match (
-        before.drone_force_rms_n,
-        after.drone_force_rms_n,
-        floor.drone_force_rms_n,
-    ) {
+    let force = |before: Option<f64>, after: Option<f64>, floor: Option<f64>| match (before, after, floor) {
         (Some(before), Some(after), Some(floor)) => gains(before, after, floor, MIN_GAIN_N),
         _ => false,
     };
-    t > T_CRITICAL && (position || force)
+    let across = force(
+        before.drone_force_rms_n,
+        after.drone_force_rms_n,
+        floor.drone_force_rms_n,
+    );
+    let along = force(
+        before.drone_thrust_rms_n,
+        after.drone_thrust_rms_n,
+        floor.drone_thrust_rms_n,
+    );
+    t > T_CRITICAL && (position || across || along)
 }
 
 fn force_shrink(before: &Gap, after: &Gap) -> Option<f64> {
     Some(shrink(before.drone_force_rms_n?, after.drone_force_rms_n?))
+}
+
+fn thrust_shrink(before: &Gap, after: &Gap) -> Option<f64> {
+    Some(shrink(before.drone_thrust_rms_n?, after.drone_thrust_rms_n?))
 }
 
 /// Paired t statistic of `before - after` over windows.
@@ -280,13 +297,19 @@ fn fit_effect(
     // The identifiability probes and the fit share points (the start, the range's ends): each
     // replay over the training flights is run once.
     let seen = std::cell::RefCell::new(Vec::<(Vec<f64>, f64)>::new());
+    // A drone-side effect leaves the load's prediction as it is: the replays are made once.
+    let replayed = effect.drone_side.then(|| Replayed::new(train, base, replay));
     let cost_of = |values: &[f64]| {
         if let Some((_, c)) = seen.borrow().iter().find(|(v, _)| v == values) {
             return *c;
         }
         let mut m = base.clone();
         effect.apply(values, &mut m);
-        let c = residuals(train, &m, replay).cost();
+        let c = match &replayed {
+            Some(r) => r.residuals(train, &m),
+            None => residuals(train, &m, replay),
+        }
+        .cost();
         seen.borrow_mut().push((values.to_vec(), c));
         c
     };
@@ -354,6 +377,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
                     holdout_shrink: shrink(gap0.load_pos_rms_m, gap.load_pos_rms_m),
                     holdout_shrink_att: shrink(gap0.load_att_rms_deg, gap.load_att_rms_deg),
                     holdout_shrink_force: force_shrink(&gap0, &gap),
+                    holdout_shrink_thrust: thrust_shrink(&gap0, &gap),
                     holdout_shrink_cost: shrink(nominal_holdout.cost(), cand.holdout.cost()),
                     significant: false,
                     t_stat: t,
@@ -419,6 +443,7 @@ pub fn diagnose(inputs: &Inputs, mut progress: impl FnMut(&str)) -> anyhow::Resu
             shrink: shrink(gap0.load_pos_rms_m, final_gap.load_pos_rms_m),
             shrink_att: shrink(gap0.load_att_rms_deg, final_gap.load_att_rms_deg),
             shrink_force: force_shrink(&gap0, &final_gap),
+            shrink_thrust: thrust_shrink(&gap0, &final_gap),
             params: final_values,
         },
         noise_floor,
@@ -466,6 +491,7 @@ pub fn catch_all(
         holdout_gap: after,
         holdout_shrink: shrink(before.load_pos_rms_m, after.load_pos_rms_m),
         holdout_shrink_force: force_shrink(&before, &after),
+        holdout_shrink_thrust: thrust_shrink(&before, &after),
         holdout_shrink_cost: shrink(named_holdout.cost(), scored.cost()),
         t_stat: t,
         generalises: significant_gain(t, &before, &after, floor),

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use slung_firmware::estimator::GRAVITY_M_S2;
 
-use super::flight::{DroneState, Flight};
+use super::flight::{DroneCursor, Flight};
 use super::learned::CableNet;
 
 const AIR_DENSITY_KG_M3: f64 = 1.225;
@@ -60,8 +60,8 @@ pub struct Params {
     /// exerted; zero where unknown (no force channel).
     pub drone_mass_kg: f64,
     /// Drone-side effects: they do not reach the load (the drones' motion is the input), only the
-    /// force balance of the drones. The thrust's magnitude is not logged, so a thrust scale is
-    /// invisible even there.
+    /// force balance of the drones. The rotors give this times the thrust their autopilot logged
+    /// asking for; invisible where the thrust is not logged.
     pub thrust_scale: f64,
     /// Rotor drag: a force against the drone's air velocity in its rotor plane, N per m/s.
     pub drone_drag_n_s_m: f64,
@@ -202,7 +202,8 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
         for (i, r_body) in attachments.iter().enumerate() {
             let drone = flight.drone_at(i, t0_s + params.sensor_latency_s);
             let bottom = state.pos + state.att * r_body;
-            let d = upper_end(params, &drone, offset, length, &bottom) - bottom;
+            let attachment = drone.pos + drone.att * offset;
+            let d = upper_end(params, &attachment, &drone.vel, length, &bottom) - bottom;
             let over = d.norm() - length;
             if over > 0.0 {
                 state.pos += d.normalize() * over;
@@ -220,15 +221,31 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
 /// catch-all ([`super::learned`]) where there is one, from the relative motion of the cable's ends.
 fn upper_end(
     params: &Params,
-    drone: &DroneState,
-    offset: Vector3<f64>,
+    attachment: &Vector3<f64>,
+    vel: &Vector3<f64>,
     length: f64,
     bottom: &Vector3<f64>,
 ) -> Vector3<f64> {
-    let top = drone.pos + drone.att * offset;
     match &params.learned {
-        Some(net) => top + net.shift_m(&((top - bottom) / length), &drone.vel),
-        None => top,
+        Some(net) => attachment + net.shift_m(&((attachment - bottom) / length), vel),
+        None => *attachment,
+    }
+}
+
+/// Where drone i's cable is attached at time t (below its centre by `offset` in its body frame,
+/// turning with its tilt), and the drone's velocity.
+fn drone_attachment(
+    drones: &mut DroneCursor<'_>,
+    i: usize,
+    t: f64,
+    offset: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    if offset.z == 0.0 {
+        // The attitude is not needed: most model steps skip its blending.
+        drones.motion(i, t)
+    } else {
+        let drone = drones.at(i, t);
+        (drone.pos + drone.att * offset, drone.vel)
     }
 }
 
@@ -286,9 +303,9 @@ pub fn predict(
         .iter()
         .enumerate()
         .map(|(i, r_body)| {
-            let drone = drones.at(i, t0_s + params.sensor_latency_s);
-            let chord = upper_end(params, &drone, offset, length, &(state.pos + state.att * r_body))
-                - (state.pos + state.att * r_body);
+            let (attachment, vel) = drone_attachment(&mut drones, i, t0_s + params.sensor_latency_s, &offset);
+            let bottom = state.pos + state.att * r_body;
+            let chord = upper_end(params, &attachment, &vel, length, &bottom) - bottom;
             let steepness = (-chord.z / chord.norm().max(1e-9)).max(0.2);
             mass * GRAVITY_M_S2 / (n * steepness)
         })
@@ -303,7 +320,7 @@ pub fn predict(
     // Each drone's velocity where the current interval began (for the riding half's inertia).
     let mut interval_start_vel: Vec<Vector3<f64>> = if half_cable_mass > 0.0 {
         (0..attachments.len())
-            .map(|i| drones.at(i, t0_s + params.sensor_latency_s).vel)
+            .map(|i| drones.motion(i, t0_s + params.sensor_latency_s).1)
             .collect()
     } else {
         Vec::new()
@@ -311,15 +328,16 @@ pub fn predict(
     for &target in times {
         while t < target - 1e-9 {
             let h = dt.min(target - t);
-            let rot = state.att;
+            // One rotation matrix per step: cheaper than rotating by the quaternion each time.
+            let rot = state.att.to_rotation_matrix();
             let mut force = Vector3::new(0.0, 0.0, mass * GRAVITY_M_S2);
             let mut torque = Vector3::zeros();
             for (i, r_body) in attachments.iter().enumerate() {
                 // Logged drone states lag the truth by the latency: the truth at t is logged at t + latency.
-                let drone = drones.at(i, t + params.sensor_latency_s);
+                let (attachment, drone_vel) = drone_attachment(&mut drones, i, t + params.sensor_latency_s, &offset);
                 let r_world = rot * r_body;
                 let bottom = state.pos + r_world;
-                let top = upper_end(params, &drone, offset, length, &bottom);
+                let top = upper_end(params, &attachment, &drone_vel, length, &bottom);
                 let d = top - bottom;
                 let dist = d.norm();
                 if dist < 1e-9 {
@@ -336,7 +354,7 @@ pub fn predict(
                 };
                 let stretch = dist - (length - sag);
                 let bottom_vel = state.vel + rot * state.omega.cross(r_body);
-                let rate = u.dot(&(drone.vel - bottom_vel));
+                let rate = u.dot(&(drone_vel - bottom_vel));
                 let tension = if stretch > 0.0 {
                     (k_axial * stretch + c_axial * rate).max(0.0)
                 } else {
@@ -347,7 +365,7 @@ pub fn predict(
                 impulse[i] += (half_cable_weight - f) * h;
                 force += f;
                 // The cable's lower half (in `mass`) hangs from the attachment, not the centre of mass.
-                torque += r_body.cross(&(rot.inverse() * (f + half_cable_weight)));
+                torque += r_body.cross(&(rot.transpose() * (f + half_cable_weight)));
             }
             if drag_area > 0.0 {
                 let v_rel = state.vel - wind;
@@ -373,7 +391,7 @@ pub fn predict(
         states.push(state);
         // Empty without cable mass: nothing to do.
         for (i, (j, v0)) in impulse.iter_mut().zip(interval_start_vel.iter_mut()).enumerate() {
-            let v1 = drones.at(i, target + params.sensor_latency_s).vel;
+            let v1 = drones.motion(i, target + params.sensor_latency_s).1;
             *j -= (v1 - *v0) * half_cable_mass;
             *v0 = v1;
         }
@@ -413,6 +431,7 @@ pub(crate) mod tests {
             drone_thrust_axis: vec![Vec::new(); drones],
             drone_pos,
             drone_att: vec![vec![UnitQuaternion::identity(); n]; drones],
+            drone_thrust: Vec::new(),
             ground_z_m: 0.0,
             nominal: None,
             load_track: Track::default(),

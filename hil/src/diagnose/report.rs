@@ -69,10 +69,11 @@ pub fn markdown(d: &Diagnosis) -> String {
     let _ = writeln!(s, "## Gap\n");
     let _ = writeln!(
         s,
-        "| model | held-out load position RMS (m) | held-out load attitude RMS (deg) | held-out drone force RMS (N) |"
+        "| model | held-out load position RMS (m) | held-out load attitude RMS (deg) | held-out drone force RMS across / along the thrust (N) |"
     );
     let _ = writeln!(s, "|---|---|---|---|");
-    let force = |f: Option<f64>| f.map_or_else(|| "-".to_string(), |v| format!("{v:.3}"));
+    let newtons = |f: Option<f64>| f.map_or_else(|| "-".to_string(), |v| format!("{v:.3}"));
+    let force = |(across, along): (Option<f64>, Option<f64>)| format!("{} / {}", newtons(across), newtons(along));
     let f = &d.final_.holdout_gap;
     let selected = if d.selected.is_empty() {
         "nothing selected".to_string()
@@ -85,20 +86,28 @@ pub fn markdown(d: &Diagnosis) -> String {
             "nominal".to_string(),
             g.load_pos_rms_m,
             g.load_att_rms_deg,
-            g.drone_force_rms_n,
+            (g.drone_force_rms_n, g.drone_thrust_rms_n),
         ),
-        (selected, f.load_pos_rms_m, f.load_att_rms_deg, f.drone_force_rms_n),
+        (
+            selected,
+            f.load_pos_rms_m,
+            f.load_att_rms_deg,
+            (f.drone_force_rms_n, f.drone_thrust_rms_n),
+        ),
         (
             "... and the learned term (catch-all)".to_string(),
             d.catch_all.holdout_gap.load_pos_rms_m,
             d.catch_all.holdout_gap.load_att_rms_deg,
-            d.catch_all.holdout_gap.drone_force_rms_n,
+            (
+                d.catch_all.holdout_gap.drone_force_rms_n,
+                d.catch_all.holdout_gap.drone_thrust_rms_n,
+            ),
         ),
         (
             "noise floor".to_string(),
             floor.load_pos_rms_m,
             floor.load_att_rms_deg,
-            floor.drone_force_rms_n,
+            (floor.drone_force_rms_n, floor.drone_thrust_rms_n),
         ),
     ] {
         let _ = writeln!(s, "| {name} | {pos:.3} | {att:.2} | {} |", force(drone_force));
@@ -167,9 +176,10 @@ pub fn markdown(d: &Diagnosis) -> String {
     let _ = writeln!(s, "\n## Which effect (each alone, fitted on the training flights)\n");
     let _ = writeln!(
         s,
-        "| rank | effect | parameters | held-out position RMS (m) | shrink | force shrink | cost shrink | t | significant |"
+        "| rank | effect | parameters | held-out position RMS (m) | shrink | force shrink across / along | cost shrink | t | significant |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let percent = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{:.0} %", 100.0 * v));
     for (i, e) in d.effects.iter().enumerate() {
         let params = match &e.params {
             Some(p) => p
@@ -181,14 +191,14 @@ pub fn markdown(d: &Diagnosis) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.3} | {:.0} % | {} | {:.0} % | {:.1} | {} |",
+            "| {} | {} | {} | {:.3} | {:.0} % | {} / {} | {:.0} % | {:.1} | {} |",
             i + 1,
             e.name,
             params,
             e.holdout_gap.load_pos_rms_m,
             100.0 * e.holdout_shrink,
-            e.holdout_shrink_force
-                .map_or_else(|| "-".to_string(), |v| format!("{:.0} %", 100.0 * v)),
+            percent(e.holdout_shrink_force),
+            percent(e.holdout_shrink_thrust),
             100.0 * e.holdout_shrink_cost,
             e.t_stat,
             if e.significant { "yes" } else { "no" }

@@ -11,7 +11,9 @@
 //! The flight log ([`FlightLog`]) is one ULog, each drone's topics on instance `drone_id - 1`: what
 //! a field flight records (telemetry, setpoints, commands, phases, marker observations, the
 //! estimates), plus the load's motion capture (`vehicle_mocap_odometry`, with the scenario's
-//! mocap noise) and its IMU (`sensor_combined`, when the scenario has one). The world's exact
+//! mocap noise), its IMU (`sensor_combined`, when the scenario has one), each autopilot's
+//! `vehicle_thrust_setpoint` and drone 1's autopilot parameters (as PX4's own log has them: its
+//! CA_ROTORn_CT turn the thrust setpoint into newtons). The world's exact
 //! states (the load's on `load_groundtruth_odometry`, the drones' on PX4's SITL topics
 //! `vehicle_local_position_groundtruth` and `vehicle_attitude_groundtruth`, the tensions on
 //! `cable_state`) and the scenario itself (info `fly_scenario`) go in only with `--with-truth`.
@@ -27,6 +29,7 @@ use anyhow::Context;
 use serde::Serialize;
 use slung_firmware::daemon::run::MOCAP_TOPIC;
 use slung_host_sim::px4::camera_feed::to_proto;
+use slung_host_sim::px4::params::ParamValue;
 use slung_host_sim::px4::truth::Truth;
 use slung_host_sim::px4::{Fleet, Link, MemoryPeer, memory_pair};
 use slung_host_sim::world::config::{Effects, Start};
@@ -35,6 +38,7 @@ use slung_proto::AnyMessage;
 use slung_proto::flight_log::FlightLog;
 use slung_proto::msg::{
     CableState, GroundCommand as GroundCommandMsg, SensorCombined, VehicleAttitude, VehicleLocalPosition,
+    VehicleThrustSetpoint,
 };
 use slung_proto::ulog::InfoValue;
 
@@ -56,6 +60,8 @@ pub const TRUTH_DRONE_POSITION_TOPIC: &str = "vehicle_local_position_groundtruth
 pub const TRUTH_DRONE_ATTITUDE_TOPIC: &str = "vehicle_attitude_groundtruth";
 /// Truth snapshots for the summary's scores (and the log, with truth): 50 Hz.
 const TRUTH_PERIOD_US: u64 = 20_000;
+/// The autopilots' thrust setpoints into the log: 50 Hz.
+const THRUST_PERIOD_US: u64 = 20_000;
 /// After the last drone has landed and disarmed, keep flying this long.
 const SETTLE_US: u64 = 1_000_000;
 /// Time allowed beyond the mission's own length (take-off, tensioning, lowering, landing).
@@ -189,6 +195,17 @@ impl Flight {
         if with_truth {
             info(SCENARIO_INFO_KEY, scenario_text)?;
         }
+        if let Some(vehicle) = fleet.vehicle(1) {
+            for k in 0..vehicle.params.len() {
+                let Some(p) = vehicle.params.at(k) else { continue };
+                let value = match p.value {
+                    ParamValue::Int(v) => InfoValue::I32(v),
+                    ParamValue::Float(v) => InfoValue::F32(v),
+                };
+                log.parameter(p.name, value)
+                    .map_err(|e| anyhow::anyhow!("ULog parameter {}: {e}", p.name))?;
+            }
+        }
         Ok(Self {
             plan,
             fleet,
@@ -207,6 +224,7 @@ impl Flight {
         let started = Instant::now();
         let limit_us = ((self.plan.mission_duration_s() + MARGIN_S) * 1e6) as u64;
         let mut next_truth_us = 0;
+        let mut next_thrust_us = 0;
         let mut down_since_us: Option<u64> = None;
         while self.fleet.time_us() < limit_us {
             self.fleet.tick();
@@ -216,6 +234,10 @@ impl Flight {
             if now_us >= next_truth_us {
                 next_truth_us = now_us + TRUTH_PERIOD_US;
                 self.truth(now_us)?;
+            }
+            if now_us >= next_thrust_us {
+                next_thrust_us = now_us + THRUST_PERIOD_US;
+                self.thrust_setpoints(now_us)?;
             }
             self.ground_station(now_us)?;
             self.step_cores(now_us)?;
@@ -311,6 +333,20 @@ impl Flight {
             self.log
                 .log_any_on(MOCAP_TOPIC, &AnyMessage::VehicleOdometry(odometry), 0)
                 .map_err(|e| anyhow::anyhow!("logging {MOCAP_TOPIC}: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// Each autopilot's collective thrust setpoint, as PX4 logs it (body FRD, up is -z).
+    fn thrust_setpoints(&mut self, now_us: u64) -> anyhow::Result<()> {
+        for i in 0..self.nodes.len() {
+            let thrust = self.fleet.world().thrust_setpoint(i) as f32;
+            let message = AnyMessage::VehicleThrustSetpoint(VehicleThrustSetpoint {
+                timestamp: now_us,
+                timestamp_sample: now_us,
+                xyz: [0.0, 0.0, -thrust],
+            });
+            self.log_any(&message, i as u8)?;
         }
         Ok(())
     }

@@ -534,7 +534,11 @@ mod tests {
     use crate::world::ControllerParams;
 
     fn params() -> Params {
-        Params::px4_default(1, &ControllerParams::px4_default())
+        Params::px4_default(
+            1,
+            &ControllerParams::px4_default(),
+            &crate::world::drone::DroneParams::x500(),
+        )
     }
 
     fn ground() -> VehicleState {

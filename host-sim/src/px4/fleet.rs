@@ -54,9 +54,9 @@ impl Fleet {
         if n > 255 {
             return Err(FleetError::TooMany(n));
         }
-        let controller = world.config().controller.clone();
+        let config = world.config();
         let vehicles = (1..=n as u8)
-            .map(|id| Vehicle::new(id, Params::px4_default(id, &controller)))
+            .map(|id| Vehicle::new(id, Params::px4_default(id, &config.controller, &config.drone)))
             .collect();
         let unix_start_us = SystemTime::now()
             .duration_since(UNIX_EPOCH)

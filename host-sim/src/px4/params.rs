@@ -1,6 +1,10 @@
 //! The PX4 parameters the emulator models, with PX4's defaults, as PARAM_* serves them.
 
 use crate::world::ControllerParams;
+use crate::world::drone::DroneParams;
+
+/// Control allocation's rotor thrust coefficients, one per rotor of a quad.
+const ROTOR_CT_NAMES: [&str; 4] = ["CA_ROTOR0_CT", "CA_ROTOR1_CT", "CA_ROTOR2_CT", "CA_ROTOR3_CT"];
 
 /// A parameter value; PX4 has only INT32 and FLOAT parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,8 +35,10 @@ pub struct Params {
 }
 
 impl Params {
-    /// PX4 defaults; the MPC_* gains are those the world's controller flies with.
-    pub fn px4_default(system_id: u8, controller: &ControllerParams) -> Self {
+    /// PX4 defaults; the MPC_* gains are those the world's controller flies with, and control
+    /// allocation's rotor thrust (CA_ROTORn_CT, N at full output) that of the world's drone: a
+    /// log's reader turns the thrust setpoint into newtons with it, as on a real vehicle.
+    pub fn px4_default(system_id: u8, controller: &ControllerParams, drone: &DroneParams) -> Self {
         use ParamValue::{Float, Int};
         let c = controller;
         let f = |v: f64| Float(v as f32);
@@ -134,6 +140,14 @@ impl Params {
                 value: Float(60.0),
             },
         ];
+        list.push(Param {
+            name: "CA_ROTOR_COUNT",
+            value: Int(ROTOR_CT_NAMES.len() as i32),
+        });
+        list.extend(ROTOR_CT_NAMES.iter().map(|&name| Param {
+            name,
+            value: f(drone.max_rotor_thrust_n()),
+        }));
         list.sort_by(|a, b| a.name.cmp(b.name));
         Self { list }
     }
@@ -194,8 +208,11 @@ mod tests {
 
     #[test]
     fn defaults_are_px4s_and_sorted() {
-        let p = Params::px4_default(2, &ControllerParams::px4_default());
+        let p = Params::px4_default(2, &ControllerParams::px4_default(), &DroneParams::x500());
         assert_eq!(p.get("COM_OF_LOSS_T"), Some(ParamValue::Float(1.0)));
+        // The X500's rotor at 1000 rad/s: 8.55 N, a quarter of its 34.2 N.
+        assert_eq!(p.i32("CA_ROTOR_COUNT"), 4);
+        assert!((p.f32("CA_ROTOR3_CT") - 8.54858).abs() < 1e-4);
         assert_eq!(p.get("COM_OBL_RC_ACT"), Some(ParamValue::Int(0)));
         assert_eq!(p.i32("MAV_SYS_ID"), 2);
         let names: Vec<_> = (0..p.len()).map(|i| p.at(i).unwrap().name).collect();
@@ -206,7 +223,7 @@ mod tests {
 
     #[test]
     fn set_keeps_the_parameter_type_and_refuses_unknown_names() {
-        let mut p = Params::px4_default(1, &ControllerParams::px4_default());
+        let mut p = Params::px4_default(1, &ControllerParams::px4_default(), &DroneParams::x500());
         p.set("COM_OBL_RC_ACT", ParamValue::Float(4.0)).unwrap();
         assert_eq!(p.get("COM_OBL_RC_ACT"), Some(ParamValue::Int(4)));
         assert_eq!(p.set("NO_SUCH_PARAM", ParamValue::Int(1)), None);

@@ -149,6 +149,12 @@ impl Propulsion {
         }
     }
 
+    /// The collective thrust (0..1) the controller last asked the mixer for: PX4's
+    /// `vehicle_thrust_setpoint`, before allocation and the motors' lag.
+    pub fn thrust_setpoint(&self) -> f64 {
+        self.last.map_or(0.0, |(out, _)| out.thrust)
+    }
+
     /// Sets every rotor to the speed giving `thrust_fraction` of full thrust (for a hover start).
     pub fn set_steady(&mut self, thrust_fraction: f64) {
         let w = self.params.max_rotor_speed_rad_s * thrust_fraction.clamp(0.0, 1.0).sqrt();

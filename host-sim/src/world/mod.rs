@@ -407,6 +407,12 @@ impl World {
         self.units[i].landed
     }
 
+    /// Drone `i`'s collective thrust setpoint (0..1); zero while disarmed.
+    pub fn thrust_setpoint(&self, i: usize) -> f64 {
+        let u = &self.units[i];
+        if u.armed { u.propulsion.thrust_setpoint() } else { 0.0 }
+    }
+
     pub fn motor_speeds_rad_s(&self, i: usize) -> [f64; 4] {
         self.units[i].propulsion.motors.map(|m| m.speed_rad_s)
     }
