@@ -269,7 +269,8 @@ fn residuals_from(flights: &[Flight], params: &Params, samples: Vec<Residual>, w
         samples,
         windows,
         has_force_channel: params.has_force_channel(),
-        has_thrust_channel: params.has_force_channel() && flights.iter().any(|f| !f.drone_thrust.is_empty()),
+        has_thrust_channel: params.has_force_channel()
+            && flights.iter().any(|f| f.drone_thrust.iter().any(|t| !t.is_empty())),
     }
 }
 
@@ -634,6 +635,9 @@ mod tests {
         let times: Vec<f64> = (0..=(flight.duration_s() * 50.0).ceil() as usize)
             .map(|k| flight.t_s[0] + k as f64 * 0.02)
             .collect();
+        // Tracks without samples (a log without the thrust) make no thrust channel.
+        flight.drone_thrust = vec![ThrustTrack::default(); 3];
+        assert!(!residuals_on(std::slice::from_ref(&flight), &p, &replay, 1).has_thrust_channel);
         let needed: Vec<f64> = forces
             .iter()
             .map(|f| (Vector3::z() * (p.drone_mass_kg * GRAVITY_M_S2) + f).norm())

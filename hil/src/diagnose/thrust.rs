@@ -51,6 +51,11 @@ impl ThrustTrack {
         (track.t_s.len() >= 2).then_some(track)
     }
 
+    /// Whether the track has no samples (the thrust is not logged).
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
     /// The mean thrust over [t0, t1]; None outside the logged span.
     pub fn mean_n(&self, t0: f64, t1: f64) -> Option<f64> {
         let (first, last) = (*self.t_s.first()?, *self.t_s.last()?);
