@@ -212,19 +212,7 @@ fn available_threads() -> usize {
 }
 
 fn residuals_on(flights: &[Flight], params: &Params, replay: &Replay, threads: usize) -> Residuals {
-    let (tasks, windows) = windows_of(flights, replay);
-    let attachments: Vec<Vec<Vector3<f64>>> = flights.iter().map(|f| attachment_points(f, params)).collect();
-    let samples = in_parallel(&tasks, threads, |chunk| {
-        let mut samples = Vec::new();
-        let mut run = WindowRun::default();
-        for window in chunk {
-            let f = window.flight;
-            run.replay(&flights[f], params, &attachments[f], replay, window);
-            score(&flights[f], params, window, &run, &mut samples);
-        }
-        samples
-    });
-    residuals_from(flights, params, samples, windows)
+    Replayed::on(flights, params, replay, threads).residuals(flights, params)
 }
 
 /// The model's replays of every window of some flights under one parameter set, kept: a parameter
@@ -237,16 +225,21 @@ pub struct Replayed {
 
 impl Replayed {
     pub fn new(flights: &[Flight], params: &Params, replay: &Replay) -> Self {
+        Self::on(flights, params, replay, available_threads())
+    }
+
+    fn on(flights: &[Flight], params: &Params, replay: &Replay, threads: usize) -> Self {
         let (tasks, windows) = windows_of(flights, replay);
         let attachments: Vec<Vec<Vector3<f64>>> = flights.iter().map(|f| attachment_points(f, params)).collect();
-        let runs = in_parallel(&tasks, available_threads(), |chunk| {
+        let runs = in_parallel(&tasks, threads, |chunk| {
             chunk
                 .iter()
                 .map(|window| {
-                    let mut run = WindowRun::default();
                     let f = window.flight;
-                    run.replay(&flights[f], params, &attachments[f], replay, window);
-                    (*window, run)
+                    (
+                        *window,
+                        WindowRun::new(&flights[f], params, &attachments[f], replay, window),
+                    )
                 })
                 .collect()
         });
@@ -320,48 +313,28 @@ struct Window {
     start: usize,
 }
 
-/// One window's replay: the samples it scores (and their times), the model's prediction at them.
-#[derive(Default)]
+/// One window's replay: the samples it scores, the model's prediction at them.
 struct WindowRun {
-    times: Vec<f64>,
     indices: Vec<usize>,
     out: Prediction,
 }
 
 impl WindowRun {
-    /// The model from the logged state at the window's first sample for `replay.window_s`
-    /// (the buffers reused).
-    fn replay(
-        &mut self,
-        flight: &Flight,
-        params: &Params,
-        attachments: &[Vector3<f64>],
-        replay: &Replay,
-        window: &Window,
-    ) {
+    /// The model from the logged state at the window's first sample for `replay.window_s`.
+    fn new(flight: &Flight, params: &Params, attachments: &[Vector3<f64>], replay: &Replay, window: &Window) -> Self {
         let k0 = window.start;
-        self.times.clear();
-        self.indices.clear();
-        for k in scored_samples(flight, replay, k0) {
-            self.times.push(flight.t_s[k]);
-            self.indices.push(k);
-        }
+        let indices: Vec<usize> = scored_samples(flight, replay, k0).collect();
+        let times: Vec<f64> = indices.iter().map(|&k| flight.t_s[k]).collect();
         let start = restart_state(flight, params, attachments, k0);
-        predict(
-            flight,
-            params,
-            attachments,
-            start,
-            flight.t_s[k0],
-            &self.times,
-            &mut self.out,
-        );
+        let mut out = Prediction::default();
+        predict(flight, params, attachments, start, flight.t_s[k0], &times, &mut out);
+        Self { indices, out }
     }
 }
 
 /// A window's replay against the logged load and the drones' force balance.
 fn score(flight: &Flight, params: &Params, window: &Window, run: &WindowRun, samples: &mut Vec<Residual>) {
-    let WindowRun { indices, out, .. } = run;
+    let WindowRun { indices, out } = run;
     let drones = flight.drones();
     let mut cursor = flight.drone_cursor();
     let t_start = flight.t_s[window.start];
@@ -469,10 +442,7 @@ mod tests {
 
     #[test]
     fn residuals_do_not_depend_on_the_thread_count() {
-        let p = Params {
-            drone_mass_kg: 2.0,
-            ..Params::musls_rig()
-        };
+        let p = rig_knowing_the_drones_mass();
         let mut flights = vec![hovering_flight(3, 1.0, 12.0, &p), hovering_flight(3, 1.2, 9.0, &p)];
         // Off its equilibrium, so the windows differ from one another.
         for (k, pos) in flights[1].load_pos.iter_mut().enumerate() {
@@ -507,10 +477,22 @@ mod tests {
         }
     }
 
+    /// The musls rig with the drones' mass known: the force balance is scored.
+    fn rig_knowing_the_drones_mass() -> Params {
+        Params {
+            drone_mass_kg: 2.0,
+            ..Params::musls_rig()
+        }
+    }
+
     /// Whether a residual is half a second into its window, the cables' stretch settled.
     fn settled(flight: &Flight, replay: &Replay, r: &Residual) -> bool {
+        since_restart_s(flight, replay, r) > 0.5
+    }
+
+    fn since_restart_s(flight: &Flight, replay: &Replay, r: &Residual) -> f64 {
         let starts = window_starts(flight, replay);
-        flight.t_s[r.sample] - flight.t_s[starts[r.window]] > 0.5
+        flight.t_s[r.sample] - flight.t_s[starts[r.window]]
     }
 
     /// Hovering drones held still, tilted as their force balance needs (`tilted`) or level.
@@ -538,10 +520,7 @@ mod tests {
 
     #[test]
     fn a_drone_at_rest_balances_its_cable_across_its_thrust_axis() {
-        let p = Params {
-            drone_mass_kg: 2.0,
-            ..Params::musls_rig()
-        };
+        let p = rig_knowing_the_drones_mass();
         let replay = Replay::default();
         // Tilted as the cable's pull needs: nothing left once the cable's stretch has settled.
         let (flight, _) = hover_with_drone_tilt(&p, true);
@@ -564,14 +543,27 @@ mod tests {
                 "{n} N, the cable pulls {horizontal} N across"
             );
         }
+        // The force balance is scored only once its average lies wholly after the restart, and its
+        // gap is over those samples alone.
+        for r in &res.samples {
+            let since = since_restart_s(&flight, &replay, r);
+            assert_eq!(
+                r.force_scored,
+                since > FORCE_AVERAGE_S - 1e-6,
+                "{since} s after the restart"
+            );
+            assert!(r.force_scored || r.drone_force_sq_n2 == 0.0);
+        }
+        let gap = res.gap().drone_force_rms_n.expect("a force channel");
+        assert!(
+            (gap / horizontal - 1.0).abs() < 0.01,
+            "gap {gap} N, pull {horizontal} N"
+        );
     }
 
     #[test]
     fn kept_replays_score_a_drone_side_effect_as_a_fresh_replay_does() {
-        let p = Params {
-            drone_mass_kg: 2.0,
-            ..Params::musls_rig()
-        };
+        let p = rig_knowing_the_drones_mass();
         let (mut flight, _) = hover_with_drone_tilt(&p, true);
         // Off its equilibrium, so the load swings, and a thrust logged.
         for (k, pos) in flight.load_pos.iter_mut().enumerate() {
@@ -625,10 +617,7 @@ mod tests {
 
     #[test]
     fn a_logged_thrust_balances_along_the_axis_too_and_shows_its_scale() {
-        let p = Params {
-            drone_mass_kg: 2.0,
-            ..Params::musls_rig()
-        };
+        let p = rig_knowing_the_drones_mass();
         let replay = Replay::default();
         let (mut flight, forces) = hover_with_drone_tilt(&p, true);
         // The thrust each drone needs, logged at 50 Hz over the whole flight.

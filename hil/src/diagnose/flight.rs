@@ -42,16 +42,16 @@ fn nominal_rig(log: &UlogFile) -> anyhow::Result<Option<Params>> {
 }
 
 /// One logged series of positions or attitudes, interpolated between its samples.
-struct Series<T> {
+pub(super) struct Series<T> {
     t_us: Vec<u64>,
     /// The same times in seconds, for fits.
-    t_s: Vec<f64>,
-    values: Vec<T>,
+    pub(super) t_s: Vec<f64>,
+    pub(super) values: Vec<T>,
 }
 
 impl<T: Copy> Series<T> {
     /// `fields` of `d` made into values by `make` (None: a sample to skip); strictly increasing time.
-    fn of<const N: usize>(
+    pub(super) fn of<const N: usize>(
         d: &Dataset,
         fields: [&str; N],
         make: impl Fn([f64; N]) -> Option<T>,

@@ -197,13 +197,13 @@ pub fn restart_state(flight: &Flight, params: &Params, attachments: &[Vector3<f6
     let t0_s = flight.t_s[k];
     let length = (params.cable_length_m + params.cable_length_error_m).max(0.1);
     let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
+    let mut drones = flight.drone_cursor();
     for _ in 0..100 {
         let mut worst = 0.0f64;
         for (i, r_body) in attachments.iter().enumerate() {
-            let drone = flight.drone_at(i, t0_s + params.sensor_latency_s);
+            let (attachment, vel) = drone_attachment(&mut drones, i, t0_s + params.sensor_latency_s, &offset);
             let bottom = state.pos + state.att * r_body;
-            let attachment = drone.pos + drone.att * offset;
-            let d = upper_end(params, &attachment, &drone.vel, length, &bottom) - bottom;
+            let d = upper_end(params, &attachment, &vel, length, &bottom) - bottom;
             let over = d.norm() - length;
             if over > 0.0 {
                 state.pos += d.normalize() * over;

@@ -4,7 +4,9 @@
 //! rotors' thrust curve (THR_MDL_FAC), so the setpoint is proportional to the thrust it asks for;
 //! what the rotors really give (a worn propeller, a sagging battery) is the `thrust_scale` effect.
 
-use slung_proto::ulog::file::{UlogFile, Value};
+use slung_proto::ulog::file::UlogFile;
+
+use super::flight::Series;
 
 /// The topic PX4's rate controller publishes its thrust setpoint on.
 pub const THRUST_TOPIC: &str = "vehicle_thrust_setpoint";
@@ -43,12 +45,12 @@ impl ThrustTrack {
     /// rotors' full thrust.
     pub fn from_ulog(log: &UlogFile, instance: u8) -> Option<Self> {
         let full_n = full_thrust_n(log)?;
-        let d = log.dataset(THRUST_TOPIC, instance)?;
-        let t_s: Vec<f64> = d.timestamps_us()?.iter().map(|&t| t as f64 * 1e-6).collect();
         // Body FRD: the rotors push along -z.
-        let thrust_n: Vec<f64> = d.column("xyz[2]")?.to_f64_vec().iter().map(|z| -z * full_n).collect();
-        let track = Self::from_samples(&t_s, &thrust_n);
-        (track.t_s.len() >= 2).then_some(track)
+        let series = Series::of(log.dataset(THRUST_TOPIC, instance)?, ["xyz[2]"], |[z]| {
+            Some(-z * full_n)
+        })
+        .ok()?;
+        Some(Self::from_samples(&series.t_s, &series.values))
     }
 
     /// Whether the track has no samples (the thrust is not logged).
@@ -78,12 +80,7 @@ impl ThrustTrack {
 /// The rotors' full thrust together (N at a thrust setpoint of 1), from control allocation's
 /// parameters; None where the log lacks any of them or one is not positive.
 pub fn full_thrust_n(log: &UlogFile) -> Option<f64> {
-    let number = |name: &str| match log.initial_params.get(name)? {
-        Value::Int(v) => Some(*v as f64),
-        Value::F32(v) => Some(f64::from(*v)),
-        Value::F64(v) => Some(*v),
-        _ => None,
-    };
+    let number = |name: &str| log.initial_params.get(name)?.as_f64();
     let rotors = number("CA_ROTOR_COUNT").filter(|&n| n >= 1.0)?;
     let mut full = 0.0;
     for k in 0..rotors as usize {
