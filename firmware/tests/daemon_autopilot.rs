@@ -179,16 +179,20 @@ async fn daemon_heartbeats_and_stream_requests_carry_our_ids() {
         "stream requests: {interval_requests:?}"
     );
 
-    // Zenoh's runtimes all run on its `app` thread (ZENOH_RUNTIME_ONE_THREAD): none of the
-    // rx-/tx-/acc-/net- threads it starts by default.
+    // Zenoh's runtimes all run on its `app` thread (ZENOH_RUNTIME_ONE_THREAD), and the daemon's
+    // loop with them: none of the rx-/tx-/acc-/net- threads Zenoh starts by default, no runtime
+    // of the daemon's own.
     let threads = thread_names(daemon.0.id());
     assert!(threads.iter().any(|t| t.starts_with("app-")), "threads: {threads:?}");
     assert!(
-        !threads
+        !threads.iter().any(|t| ["rx-", "tx-", "acc-", "net-", "tokio-"]
             .iter()
-            .any(|t| ["rx-", "tx-", "acc-", "net-"].iter().any(|p| t.starts_with(p))),
+            .any(|p| t.starts_with(p))),
         "threads: {threads:?}"
     );
+    // The main thread, which only waits for the loop, is the one named after the binary.
+    let named_slungd = threads.iter().filter(|t| *t == "slungd").count();
+    assert_eq!(named_slungd, 1, "threads: {threads:?}");
 
     // On the ground a SIGTERM stops the daemon at once, exit 0.
     let status = Command::new("kill")

@@ -32,21 +32,21 @@ pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
     run(config, &text)
 }
 
-/// Runs the daemon until SIGTERM/SIGINT and the shutdown policy are through; builds its own
-/// tokio runtime (multi-threaded, as Zenoh needs, with one worker). `config_toml` is the text
-/// `config` was read from: the flight log keeps it, so a replay rebuilds the same core.
+/// Runs the daemon until SIGTERM/SIGINT and the shutdown policy are through. `config_toml` is
+/// the text `config` was read from: the flight log keeps it, so a replay rebuilds the same core.
+///
+/// The loop runs on Zenoh's own `app` runtime (one worker unless `ZENOH_RUNTIME` says
+/// otherwise), where Zenoh also sends and receives ([`super::bus::ZENOH_RUNTIME_ONE_THREAD`]): a
+/// step's publications then leave together once it yields, and neither a publication nor a
+/// peer's message wakes a second thread.
 pub fn run(config: DaemonConfig, config_toml: &str) -> anyhow::Result<()> {
+    use zenoh_runtime::ZRuntime;
     init_tracing(&config.logging)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .thread_name("slungd")
-        .build()
-        .context("building the tokio runtime")?;
     let daemon = Daemon::start(config, config_toml)?;
     // On a worker, not the blocking main thread: waking it from the link and bus tasks then
     // needs no cross-thread hand-off in the common case.
-    runtime.block_on(async { tokio::spawn(daemon.run()).await.context("the daemon task panicked")? })
+    let task = ZRuntime::Application.spawn(daemon.run());
+    ZRuntime::Application.block_on(async { task.await.context("the daemon task panicked")? })
 }
 
 fn init_tracing(logging: &LoggingConfig) -> anyhow::Result<()> {
