@@ -323,12 +323,14 @@ impl Daemon {
             }
         }
 
-        if let Some((p50, p99, n)) = latency.percentiles_us() {
+        if let (Some(newest), Some(first)) = (latency.from_newest(), latency.from_first()) {
             tracing::info!(
-                p50_us = p50,
-                p99_us = p99,
-                samples = n,
-                "telemetry-in to setpoint-out latency"
+                p50_us = newest.p50_us,
+                p99_us = newest.p99_us,
+                from_first_p50_us = first.p50_us,
+                from_first_p99_us = first.p99_us,
+                samples = newest.samples,
+                "telemetry-in to setpoint-out latency, from the newest position (and from the first since the last setpoint)"
             );
         }
         let path = log.path().to_path_buf();
