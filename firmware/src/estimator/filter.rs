@@ -537,12 +537,15 @@ fn propagate(config: &EstimatorConfig, x: &mut LoadState, p: &mut Cov, from_us: 
     let total_s = input.timestamp_us().saturating_sub(from_us) as f64 * 1e-6;
     let steps = libm::ceil(total_s / MAX_STEP_S).max(1.0);
     let dt_s = total_s / steps;
-    for _ in 0..steps as u32 {
-        match input {
-            PredictInput::Imu(imu) => predict_imu(x, p, imu, dt_s, &config.process),
-            PredictInput::Cable(sample) => {
-                predict_cable(x, p, sample, dt_s, &config.load, &config.process);
+    let steps = steps as u32;
+    match input {
+        PredictInput::Imu(imu) => {
+            for _ in 0..steps {
+                predict_imu(x, p, imu, dt_s, &config.process);
             }
+        }
+        PredictInput::Cable(sample) => {
+            predict_cable(x, p, sample, dt_s, steps, &config.load, &config.process);
         }
     }
 }

@@ -58,6 +58,10 @@ pub struct ProcessNoise {
 /// The longest step integrated in one go; longer gaps are split.
 pub const MAX_STEP_S: f64 = 0.01;
 
+/// How long the cable model's Jacobian is used for before it is taken again (one input's
+/// steps at the daemon's rates, and the longest step).
+pub const JACOBIAN_REUSE_S: f64 = 0.02;
+
 /// Propagates with one IMU sample held over `dt_s`.
 pub fn predict_imu(x: &mut LoadState, p: &mut Cov, imu: &ImuSample, dt_s: f64, noise: &ProcessNoise) {
     let w = imu.gyro_frd_rad_s;
@@ -100,47 +104,86 @@ pub fn predict_imu(x: &mut LoadState, p: &mut Cov, imu: &ImuSample, dt_s: f64, n
     propagate_covariance(p, &f, &q);
 }
 
-/// Propagates with the cable model driven by the drones' motion.
+/// Propagates with the cable model driven by the drones' motion, over `steps` steps of `dt_s`.
 ///
-/// Returns `false` (and only adds process noise) when the cable geometry is degenerate.
+/// The model's Jacobian is kept for up to [`JACOBIAN_REUSE_S`] of steps: it costs an evaluation
+/// of the model per error-state component, and the steps of one input are a few milliseconds
+/// apart. Returns `false` when the cable geometry was degenerate at some step (that step only
+/// adds process noise).
 pub fn predict_cable(
     x: &mut LoadState,
     p: &mut Cov,
     sample: &CableSample,
     dt_s: f64,
+    steps: u32,
     model: &LoadModel,
     noise: &ProcessNoise,
 ) -> bool {
     let drones = &sample.drones[..sample.count.min(MAX_DRONES)];
-    let nominal = cable_dynamics(x, drones, model);
-    let (acc, alpha) = match nominal {
-        Some(CableDynamics {
-            acc_ned_m_s2,
-            ang_acc_frd_rad_s2,
-            ..
-        }) => (acc_ned_m_s2, ang_acc_frd_rad_s2),
-        None => (Vector3::zeros(), Vector3::zeros()),
-    };
+    let reuse_steps = libm::floor(JACOBIAN_REUSE_S / dt_s).max(1.0) as u32;
+    let mut jac: Option<(u32, SMatrix<f64, 6, N>)> = None;
+    let mut all_valid = true;
+    for step in 0..steps {
+        let nominal = cable_dynamics(x, drones, model);
+        let (acc, alpha) = match nominal {
+            Some(CableDynamics {
+                acc_ned_m_s2,
+                ang_acc_frd_rad_s2,
+                ..
+            }) => (acc_ned_m_s2, ang_acc_frd_rad_s2),
+            None => (Vector3::zeros(), Vector3::zeros()),
+        };
+        let stale = jac.is_none_or(|(taken, _)| step - taken >= reuse_steps);
+        if nominal.is_some() && stale {
+            jac = Some((step, cable_jacobian(x, drones, model, &acc, &alpha)));
+        }
+        let jac = match (nominal, jac) {
+            (Some(_), Some((_, j))) => j,
+            _ => SMatrix::zeros(),
+        };
+        step_cable(x, p, &acc, &alpha, &jac, dt_s, noise);
+        all_valid &= nominal.is_some();
+    }
+    all_valid
+}
 
-    // Jacobian of (acc, alpha) with respect to the error state, by forward differences: the
-    // cables pull a displaced load back, and the filter must know it to stay consistent.
+/// Jacobian of the model's (acc, alpha) with respect to the error state, by forward
+/// differences: the cables pull a displaced load back, and the filter must know it to stay
+/// consistent.
+fn cable_jacobian(
+    x: &LoadState,
+    drones: &[DroneMotion],
+    model: &LoadModel,
+    acc: &Vector3<f64>,
+    alpha: &Vector3<f64>,
+) -> SMatrix<f64, 6, N> {
+    const EPS: f64 = 1e-6;
     let mut jac = SMatrix::<f64, 6, N>::zeros();
-    if nominal.is_some() {
-        const EPS: f64 = 1e-6;
-        for k in 0..N {
-            let mut dx = super::state::ErrorVec::zeros();
-            dx[k] = EPS;
-            let mut perturbed = *x;
-            perturbed.inject(&dx);
-            if let Some(d) = cable_dynamics(&perturbed, drones, model) {
-                let col_acc = (d.acc_ned_m_s2 - acc) / EPS;
-                let col_alpha = (d.ang_acc_frd_rad_s2 - alpha) / EPS;
-                jac.fixed_view_mut::<3, 1>(0, k).copy_from(&col_acc);
-                jac.fixed_view_mut::<3, 1>(3, k).copy_from(&col_alpha);
-            }
+    for k in 0..N {
+        let mut dx = super::state::ErrorVec::zeros();
+        dx[k] = EPS;
+        let mut perturbed = *x;
+        perturbed.inject(&dx);
+        if let Some(d) = cable_dynamics(&perturbed, drones, model) {
+            let col_acc = (d.acc_ned_m_s2 - acc) / EPS;
+            let col_alpha = (d.ang_acc_frd_rad_s2 - alpha) / EPS;
+            jac.fixed_view_mut::<3, 1>(0, k).copy_from(&col_acc);
+            jac.fixed_view_mut::<3, 1>(3, k).copy_from(&col_alpha);
         }
     }
+    jac
+}
 
+/// One step of `dt_s` with the model's accelerations and their Jacobian.
+fn step_cable(
+    x: &mut LoadState,
+    p: &mut Cov,
+    acc: &Vector3<f64>,
+    alpha: &Vector3<f64>,
+    jac: &SMatrix<f64, 6, N>,
+    dt_s: f64,
+    noise: &ProcessNoise,
+) {
     let w = x.ang_vel_frd_rad_s;
     let dt2 = 0.5 * dt_s * dt_s;
     let mut f = Cov::identity();
@@ -181,10 +224,71 @@ pub fn predict_cable(
         q[(RATE + k, RATE + k)] = qw * dt_s;
     }
     propagate_covariance(p, &f, &q);
-    nominal.is_some()
 }
 
 fn propagate_covariance(p: &mut Cov, f: &Cov, q: &Cov) {
     *p = f * *p * f.transpose() + q;
     symmetrize(p);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::testsim::{DRONES, drone_motion, load_model, truth};
+
+    fn noise() -> ProcessNoise {
+        ProcessNoise {
+            accel_m_s2_rt_hz: 0.01,
+            gyro_rad_s_rt_hz: 0.001,
+            cable_accel_m_s2_rt_hz: 0.06,
+            cable_ang_accel_rad_s2_rt_hz: 0.4,
+        }
+    }
+
+    /// The thesis circle at `t_s`: the load's true state and its drones.
+    fn circling(t_s: f64) -> (LoadState, CableSample) {
+        let mut drones = [DroneMotion::default(); MAX_DRONES];
+        drones[..DRONES].copy_from_slice(&drone_motion(t_s));
+        let sample = CableSample {
+            timestamp_us: (t_s * 1e6) as u64,
+            drones,
+            count: DRONES,
+        };
+        (truth(t_s).state, sample)
+    }
+
+    fn run(steps_per_call: &[u32], dt_s: f64) -> (LoadState, Cov) {
+        let (mut x, sample) = circling(1.0);
+        let mut p = Cov::identity() * 1e-3;
+        for &steps in steps_per_call {
+            assert!(predict_cable(
+                &mut x,
+                &mut p,
+                &sample,
+                dt_s,
+                steps,
+                &load_model(),
+                &noise()
+            ));
+        }
+        (x, p)
+    }
+
+    #[test]
+    fn the_cable_jacobian_is_kept_for_twenty_milliseconds_of_steps() {
+        // One input's two 6.5 ms steps keep the first one's Jacobian; the mean takes the model
+        // at each step either way.
+        let (x_kept, p_kept) = run(&[2], 0.0065);
+        let (x_fresh, p_fresh) = run(&[1, 1], 0.0065);
+        assert_eq!(x_kept, x_fresh);
+        assert_ne!(p_kept, p_fresh, "the second step took a Jacobian of its own");
+        // Over the step the load moves 1 cm against drones held at the sample and the Jacobian
+        // by 1.4 %: the covariance moves by a fraction of that.
+        let change = (p_kept - p_fresh).norm() / p_fresh.norm();
+        assert!(change < 0.01, "covariance changed by {change:e}");
+        // Four 10 ms steps take it again at the third, as two inputs of two steps do.
+        let (x_long, p_long) = run(&[4], 0.01);
+        let (x_pairs, p_pairs) = run(&[2, 2], 0.01);
+        assert_eq!((x_long, p_long), (x_pairs, p_pairs));
+    }
 }
