@@ -9,6 +9,7 @@ use slung_proto::AnyMessage;
 use slung_proto::msg::{CoreStep, MarkerObservation};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::sync::mpsc::Receiver;
+use zenoh_runtime::ZRuntime;
 
 use super::autopilot::{Autopilot, AutopilotClock, Ids, Telemetry};
 use super::bus::{Bus, Received};
@@ -40,7 +41,6 @@ pub fn run_file(path: &std::path::Path) -> anyhow::Result<()> {
 /// step's publications then leave together once it yields, and neither a publication nor a
 /// peer's message wakes a second thread.
 pub fn run(config: DaemonConfig, config_toml: &str) -> anyhow::Result<()> {
-    use zenoh_runtime::ZRuntime;
     init_tracing(&config.logging)?;
     let daemon = Daemon::start(config, config_toml)?;
     // On a worker, not the blocking main thread: waking it from the link and bus tasks then

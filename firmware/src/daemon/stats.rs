@@ -11,8 +11,8 @@ const MAX_SAMPLES: usize = 100_000;
 
 #[derive(Debug, Default)]
 pub struct Latency {
-    first: Option<Instant>,
-    newest: Option<Instant>,
+    /// (first, newest) position since the last setpoint.
+    pending: Option<(Instant, Instant)>,
     from_newest: Samples,
     from_first: Samples,
 }
@@ -22,19 +22,20 @@ pub struct Latency {
 pub struct Percentiles {
     pub p50_us: u32,
     pub p99_us: u32,
-    pub samples: usize,
+    /// Every sample counted, the ones beyond [`MAX_SAMPLES`] too.
+    pub samples: u64,
 }
 
 impl Latency {
     /// A position arrived (LOCAL_POSITION_NED or ODOMETRY).
     pub fn telemetry_in(&mut self, at: Instant) {
-        self.first.get_or_insert(at);
-        self.newest = Some(at);
+        let first = self.pending.map_or(at, |(first, _)| first);
+        self.pending = Some((first, at));
     }
 
     /// A setpoint was written.
     pub fn setpoint_out(&mut self, at: Instant) {
-        if let (Some(first), Some(newest)) = (self.first.take(), self.newest.take()) {
+        if let Some((first, newest)) = self.pending.take() {
             self.from_first.record(at.saturating_duration_since(first));
             self.from_newest.record(at.saturating_duration_since(newest));
         }
@@ -76,7 +77,7 @@ impl Samples {
         Some(Percentiles {
             p50_us: at(0.5),
             p99_us: at(0.99),
-            samples: s.len(),
+            samples: s.len() as u64 + self.overflow,
         })
     }
 }

@@ -58,8 +58,8 @@ pub struct ProcessNoise {
 /// The longest step integrated in one go; longer gaps are split.
 pub const MAX_STEP_S: f64 = 0.01;
 
-/// How long the cable model's Jacobian is used for before it is taken again (one input's
-/// steps at the daemon's rates, and the longest step).
+/// How long the cable model's Jacobian is used for before it is taken again: all the steps of
+/// one input at the daemon's rates (inputs about 13 ms apart), two of the longest steps.
 pub const JACOBIAN_REUSE_S: f64 = 0.02;
 
 /// Propagates with one IMU sample held over `dt_s`.
@@ -124,25 +124,22 @@ pub fn predict_cable(
     let mut jac: Option<(u32, SMatrix<f64, 6, N>)> = None;
     let mut all_valid = true;
     for step in 0..steps {
-        let nominal = cable_dynamics(x, drones, model);
-        let (acc, alpha) = match nominal {
-            Some(CableDynamics {
-                acc_ned_m_s2,
-                ang_acc_frd_rad_s2,
-                ..
-            }) => (acc_ned_m_s2, ang_acc_frd_rad_s2),
-            None => (Vector3::zeros(), Vector3::zeros()),
+        let Some(CableDynamics {
+            acc_ned_m_s2: acc,
+            ang_acc_frd_rad_s2: alpha,
+            ..
+        }) = cable_dynamics(x, drones, model)
+        else {
+            let zero = Vector3::zeros();
+            step_cable(x, p, &zero, &zero, &SMatrix::zeros(), dt_s, noise);
+            all_valid = false;
+            continue;
         };
-        let stale = jac.is_none_or(|(taken, _)| step - taken >= reuse_steps);
-        if nominal.is_some() && stale {
-            jac = Some((step, cable_jacobian(x, drones, model, &acc, &alpha)));
-        }
-        let jac = match (nominal, jac) {
-            (Some(_), Some((_, j))) => j,
-            _ => SMatrix::zeros(),
+        let j = match jac {
+            Some((taken, j)) if step - taken < reuse_steps => j,
+            _ => jac.insert((step, cable_jacobian(x, drones, model, &acc, &alpha))).1,
         };
-        step_cable(x, p, &acc, &alpha, &jac, dt_s, noise);
-        all_valid &= nominal.is_some();
+        step_cable(x, p, &acc, &alpha, &j, dt_s, noise);
     }
     all_valid
 }
@@ -234,16 +231,7 @@ fn propagate_covariance(p: &mut Cov, f: &Cov, q: &Cov) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimator::testsim::{DRONES, drone_motion, load_model, truth};
-
-    fn noise() -> ProcessNoise {
-        ProcessNoise {
-            accel_m_s2_rt_hz: 0.01,
-            gyro_rad_s_rt_hz: 0.001,
-            cable_accel_m_s2_rt_hz: 0.06,
-            cable_ang_accel_rad_s2_rt_hz: 0.4,
-        }
-    }
+    use crate::estimator::testsim::{DRONES, Scenario, config, drone_motion, truth};
 
     /// The thesis circle at `t_s`: the load's true state and its drones.
     fn circling(t_s: f64) -> (LoadState, CableSample) {
@@ -260,6 +248,7 @@ mod tests {
     fn run(steps_per_call: &[u32], dt_s: f64) -> (LoadState, Cov) {
         let (mut x, sample) = circling(1.0);
         let mut p = Cov::identity() * 1e-3;
+        let thesis = config(&Scenario::thesis(0, false));
         for &steps in steps_per_call {
             assert!(predict_cable(
                 &mut x,
@@ -267,8 +256,8 @@ mod tests {
                 &sample,
                 dt_s,
                 steps,
-                &load_model(),
-                &noise()
+                &thesis.load,
+                &thesis.process
             ));
         }
         (x, p)
