@@ -55,6 +55,14 @@ pub struct BenchDiagnose {
     pub peak_rss_mb: Option<f64>,
     pub selected: Vec<&'static str>,
     pub holdout_shrink: f64,
+    /// Where the diagnosis's time went: each step it reported, and the seconds until the next.
+    pub stages: Vec<Stage>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Stage {
+    pub step: String,
+    pub wall_s: f64,
 }
 
 /// Flies the three logs (of about `log_s` each) into `dir` and times their diagnosis.
@@ -78,7 +86,21 @@ pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
         reference_sim: Vec::new(),
     };
     let started = Instant::now();
-    let d = diagnose(&inputs, |_| {})?;
+    let mut marks: Vec<(String, Instant)> = Vec::new();
+    let d = diagnose(&inputs, |step| marks.push((step.to_string(), Instant::now())))?;
+    let finished = Instant::now();
+    let stages = marks
+        .iter()
+        .enumerate()
+        .map(|(i, (step, at))| Stage {
+            step: step.clone(),
+            wall_s: marks
+                .get(i + 1)
+                .map_or(finished, |m| m.1)
+                .duration_since(*at)
+                .as_secs_f64(),
+        })
+        .collect();
     Ok(BenchDiagnose {
         logs: logs.len(),
         drones: 3,
@@ -86,10 +108,11 @@ pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
         candidates: d.effects.len(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         fly_wall_s,
-        diagnose_wall_s: started.elapsed().as_secs_f64(),
+        diagnose_wall_s: finished.duration_since(started).as_secs_f64(),
         peak_rss_mb: peak_rss_mb(),
         selected: d.selected,
         holdout_shrink: d.final_.shrink,
+        stages,
     })
 }
 

@@ -14,7 +14,8 @@ use super::flight::{DroneCursor, Flight};
 use super::learned::CableNet;
 
 const AIR_DENSITY_KG_M3: f64 = 1.225;
-/// Kevlar: stiff enough to act as a constraint, soft enough for a 1 ms explicit step.
+/// Kevlar: stiff enough to act as a constraint; the step is then bound by its axial mode
+/// ([`stable_step_s`]).
 pub const NOMINAL_STIFFNESS_N: f64 = 1.0e5;
 /// Ground contact (the load resting before the lift).
 const GROUND_STIFFNESS_N_M: f64 = 2.0e4;
@@ -45,6 +46,8 @@ pub struct Params {
     pub cable_stiffness_n: f64,
     /// Damping ratio of each cable's axial mode (numerical as much as physical).
     pub cable_damping_ratio: f64,
+    /// The longest integration step; stiff cables on a light load take shorter ones
+    /// ([`stable_step_s`]).
     pub dt_s: f64,
     // Candidate effects.
     pub cable_linear_density_kg_m: f64,
@@ -80,7 +83,7 @@ impl Params {
             load_attach_height_m: 0.1,
             cable_stiffness_n: NOMINAL_STIFFNESS_N,
             cable_damping_ratio: 0.2,
-            dt_s: 1e-3,
+            dt_s: 2e-3,
             cable_linear_density_kg_m: 0.0,
             attachment_offset_m: 0.0,
             load_drag_cd_area_m2: 0.0,
@@ -249,6 +252,30 @@ fn drone_attachment(
     }
 }
 
+/// The longest step at which [`predict`]'s explicit (semi-implicit Euler) integration stays well
+/// inside its stability limit: 80 % of it, for each stiff part, the cables and the ground contact.
+/// A damped oscillator of natural frequency w and damping ratio z is stable for
+/// w h < 2 (sqrt(1 + z^2) - z); w^2 of the cables is bounded by the trace of their stiffness over
+/// the load's mass and inertia (each cable at the load's mass and, at its lever arm, at the
+/// smallest principal moment), which holds for any cable directions. At the nominal rig that
+/// allows over 2 ms; a load lightened by a mass-error fit needs less.
+pub fn stable_step_s(
+    k_axial: f64,
+    cable_damping_ratio: f64,
+    mass: f64,
+    inertia: &Matrix3<f64>,
+    attachments: &[Vector3<f64>],
+) -> f64 {
+    let limit = |omega_sq: f64, zeta: f64| 0.8 * 2.0 * ((1.0 + zeta * zeta).sqrt() - zeta) / omega_sq.sqrt();
+    let inertia_min = inertia.diagonal().min().max(1e-9);
+    let cables: f64 = attachments
+        .iter()
+        .map(|r| k_axial * (1.0 / mass + r.norm_squared() / inertia_min))
+        .sum();
+    let ground_zeta = GROUND_DAMPING_N_S_M / (2.0 * (GROUND_STIFFNESS_N_M * mass).sqrt());
+    limit(cables, cable_damping_ratio.max(0.0)).min(limit(GROUND_STIFFNESS_N_M / mass, ground_zeta))
+}
+
 /// What a model run predicts at each of its times.
 #[derive(Debug, Clone, Default)]
 pub struct Prediction {
@@ -292,7 +319,13 @@ pub fn predict(
     let wind = Vector3::from(params.wind_ned_m_s);
     let offset = Vector3::new(0.0, 0.0, params.attachment_offset_m);
     let w_cable = params.cable_linear_density_kg_m.max(0.0) * GRAVITY_M_S2;
-    let dt = params.dt_s;
+    let dt = params.dt_s.min(stable_step_s(
+        k_axial,
+        params.cable_damping_ratio,
+        mass,
+        &inertia,
+        attachments,
+    ));
     let mut t = t0_s;
     let mut drones = flight.drone_cursor();
     // The tension a cable's sag is computed from, low-passed: the sag shortens the chord as the
@@ -310,7 +343,6 @@ pub fn predict(
             mass * GRAVITY_M_S2 / (n * steepness)
         })
         .collect();
-    let sag_tension_blend = (dt / SAG_TENSION_TIME_CONSTANT_S).min(1.0);
     // What the cables do to each drone, integrated over the interval up to each target time.
     let mut impulse = vec![Vector3::zeros(); attachments.len()];
     let mut interval_start = t0_s;
@@ -328,6 +360,7 @@ pub fn predict(
     for &target in times {
         while t < target - 1e-9 {
             let h = dt.min(target - t);
+            let sag_tension_blend = (h / SAG_TENSION_TIME_CONSTANT_S).min(1.0);
             // One rotation matrix per step: cheaper than rotating by the quaternion each time.
             let rot = state.att.to_rotation_matrix();
             let mut force = Vector3::new(0.0, 0.0, mass * GRAVITY_M_S2);
@@ -463,6 +496,27 @@ pub(crate) mod tests {
         let att = attachment_points(&flight, &p);
         let out = from_rest(&flight, &p, &att, &[1.0, 3.0, 5.0]);
         // The static stretch under m g / 3 per cable (well under 0.1 mm) is the only departure.
+        for s in &out.states {
+            assert!((s.pos - flight.load_pos[0]).norm() < 1e-3, "{:?}", s.pos);
+            assert!(s.att.angle() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn a_light_load_on_stiff_cables_takes_shorter_steps_and_still_hangs_still() {
+        let mut p = Params::musls_rig();
+        let flight = hovering_flight(3, 1.0, 5.0, &p);
+        let att = attachment_points(&flight, &p);
+        let k = p.cable_stiffness_n / p.cable_length_m;
+        let nominal = stable_step_s(k, p.cable_damping_ratio, p.mass_kg(), &p.inertia(), &att);
+        assert!(nominal > p.dt_s, "the nominal rig's step limit {nominal} s");
+        // A 0.1 kg load: its axial mode (3 k / m)^0.5 is 1170 rad/s, unstable at 2 ms steps.
+        p.load_mass_kg = 0.1;
+        let light = stable_step_s(k, p.cable_damping_ratio, p.mass_kg(), &p.inertia(), &att);
+        let axial = (3.0 * k / p.mass_kg()).sqrt();
+        let limit = 2.0 * ((1.0 + 0.04f64).sqrt() - 0.2) / axial;
+        assert!(light < limit && light < p.dt_s, "step {light} s, limit {limit} s");
+        let out = from_rest(&flight, &p, &att, &[1.0, 3.0, 5.0]);
         for s in &out.states {
             assert!((s.pos - flight.load_pos[0]).norm() < 1e-3, "{:?}", s.pos);
             assert!(s.att.angle() < 1e-3);
