@@ -593,6 +593,38 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_drone_climbing_at_constant_acceleration_carries_load_and_cable_at_g_plus_a() {
+        // One drone straight above: once the start's transient has rung down (the axial mode's
+        // decay time is 0.03 s), its cable pulls it down with (m_load + m_cable)(g + a): the load
+        // and the lower half through the tension, the upper half by its weight and inertia.
+        let mut p = Params::musls_rig();
+        p.load_attach_radius_m = 0.0;
+        p.load_attach_height_m = 0.0;
+        p.cable_linear_density_kg_m = 0.2;
+        let climb = 5.0;
+        let mut flight = hovering_flight(1, 0.0, 3.0, &p);
+        for (k, &t) in flight.t_s.iter().enumerate() {
+            flight.drone_pos[0][k].z -= 0.5 * climb * t * t;
+        }
+        let flight = flight.with_tracks_from_samples();
+        let att = attachment_points(&flight, &p);
+        let times: Vec<f64> = (0..=20).map(|k| 1.0 + 0.05 * k as f64).collect();
+        let mut out = Prediction::default();
+        predict(&flight, &p, &att, at_rest(flight.load_pos[0]), 0.0, &times, &mut out);
+        let cable_kg = 0.2 * p.cable_length_m;
+        let expected = (p.load_mass_kg + cable_kg) * (GRAVITY_M_S2 + climb);
+        let without_inertia = expected - 0.5 * cable_kg * climb;
+        for f in &out.drone_forces[1..] {
+            assert!(
+                (f.z / expected - 1.0).abs() < 0.005,
+                "pull {} N, expected {expected} N (without the upper half's inertia {without_inertia} N)",
+                f.z
+            );
+            assert!(f.xy().norm() < 1e-6 * expected, "{f:?}");
+        }
+    }
+
+    #[test]
     fn longer_cables_lower_the_load_by_the_length_change_projected_on_the_vertical() {
         let p = Params::musls_rig();
         let flight = hovering_flight(3, 1.0, 3.0, &p);
