@@ -12,7 +12,20 @@ pub const MAX_DRONES: usize = 8;
 /// Most waypoints in a waypoint trajectory.
 pub const MAX_WAYPOINTS: usize = 16;
 /// Most telemetry streams requested from the autopilot with SET_MESSAGE_INTERVAL.
-pub const MAX_STREAMS: usize = 8;
+pub const MAX_STREAMS: usize = 12;
+
+/// The streams [`OffboardConfig::default`] requests: (MAVLink message id, Hz; 0 stops it).
+pub const DEFAULT_STREAMS: [(u16, f32); 9] = [
+    (331, 50.0), // ODOMETRY
+    (31, 0.0),   // ATTITUDE_QUATERNION
+    (32, 0.0),   // LOCAL_POSITION_NED
+    (245, 5.0),  // EXTENDED_SYS_STATE
+    (147, 1.0),  // BATTERY_STATUS
+    (105, 0.0),  // HIGHRES_IMU
+    (1, 0.0),    // SYS_STATUS
+    (2, 0.0),    // SYSTEM_TIME
+    (111, 0.0),  // TIMESYNC
+];
 
 /// Whole seconds as configured, to the microseconds the core counts in.
 pub(crate) fn secs_to_us(seconds: f32) -> u64 {
@@ -93,10 +106,12 @@ impl Default for OffboardConfig {
         let mut streams = heapless::Vec::new();
         // ODOMETRY, EXTENDED_SYS_STATE, BATTERY_STATUS. ODOMETRY is the EKF's whole state (position,
         // velocity, attitude, rates) from one sample, so ATTITUDE_QUATERNION and LOCAL_POSITION_NED,
-        // which split it over two messages PX4 sends at different instants, are stopped, and so is
-        // HIGHRES_IMU, the drone's IMU, which nothing here reads. Each message wakes the daemon.
-        for (message_id, rate_hz) in [(331, 50.0), (31, 0.0), (32, 0.0), (245, 5.0), (147, 1.0), (105, 0.0)] {
-            // Six entries always fit MAX_STREAMS (8).
+        // which split it over two messages PX4 sends at different instants, are stopped. So is what
+        // nothing here reads: HIGHRES_IMU, SYS_STATUS, SYSTEM_TIME and TIMESYNC (PX4's requests
+        // to sync the companion's clock, which only matters for timestamps sent to it). Each
+        // message wakes the daemon.
+        for (message_id, rate_hz) in DEFAULT_STREAMS {
+            // DEFAULT_STREAMS always fits MAX_STREAMS.
             let _ = streams.push(StreamRequest { message_id, rate_hz });
         }
         Self {

@@ -687,7 +687,7 @@ pub(crate) mod tests {
     fn requests_streams_and_sends_heartbeats_once_connected() {
         let mut r = Rig::new();
         r.run(2.0, AutopilotIntent::Idle);
-        let intervals: heapless::Vec<(f32, f32), 8> = r
+        let intervals: heapless::Vec<(f32, f32), MAX_STREAMS> = r
             .sent
             .iter()
             .filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL)
@@ -701,7 +701,10 @@ pub(crate) mod tests {
                 (32.0, -1.0),
                 (245.0, 200_000.0),
                 (147.0, 1_000_000.0),
-                (105.0, -1.0)
+                (105.0, -1.0),
+                (1.0, -1.0),
+                (2.0, -1.0),
+                (111.0, -1.0)
             ]
         );
         assert!(r.session.link_up(r.now_us));
@@ -806,7 +809,7 @@ pub(crate) mod tests {
                 .iter()
                 .filter(|c| c.command == MAV_CMD_SET_MESSAGE_INTERVAL)
                 .count(),
-            6
+            crate::config::DEFAULT_STREAMS.len()
         );
     }
 

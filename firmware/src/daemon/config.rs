@@ -11,8 +11,8 @@ use serde::Deserialize;
 
 use nalgebra::Vector3;
 
-use crate::config::CoreConfig;
 pub use crate::config::EstimatorTuning;
+use crate::config::{CoreConfig, OffboardConfig};
 use crate::estimation::MarkerCamera;
 use crate::vision::{Camera, CameraMount, Intrinsics};
 
@@ -155,6 +155,9 @@ pub enum BusMode {
     /// Through a Zenoh router.
     Client,
 }
+
+/// What QGroundControl needs that the default streams stop: (message id, PX4's Onboard rate, Hz).
+const GCS_STREAMS: [(u16, f32); 2] = [(1, 5.0), (2, 1.0)];
 
 /// `[gcs]`: forward the autopilot's MAVLink to QGroundControl and back.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -349,8 +352,24 @@ impl DaemonConfig {
             // serde_path_to_error writes "." for the root.
             (if key == "." { String::new() } else { key }, problem)
         })?;
+        let config = config.with_gcs_streams();
         config.validate()?;
         Ok(config)
+    }
+
+    /// With `[gcs]` forwarding and the default streams, SYS_STATUS (health and battery) and
+    /// SYSTEM_TIME go on at PX4's Onboard rates, for QGroundControl to show: the default stops
+    /// them, as nothing else reads them. A stream list of the user's own stays as it is.
+    fn with_gcs_streams(mut self) -> Self {
+        let streams = &mut self.core.offboard.streams;
+        if self.gcs.is_some() && *streams == OffboardConfig::default().streams {
+            for s in streams.iter_mut() {
+                if let Some((_, hz)) = GCS_STREAMS.iter().find(|(id, _)| *id == s.message_id) {
+                    s.rate_hz = *hz;
+                }
+            }
+        }
+        self
     }
 
     fn validate(&self) -> Result<(), (String, String)> {
@@ -491,6 +510,36 @@ timeout_s = 30.0
         assert_eq!(c.camera.map(|c| c.listen.0.port()), Some(14600));
         assert_eq!(c.logging.target, LogTarget::Journald);
         assert_eq!(c.shutdown.airborne, AirborneShutdown::Hold);
+    }
+
+    #[test]
+    fn a_gcs_forward_keeps_the_streams_qgroundcontrol_shows() {
+        let rate = |c: &DaemonConfig, id: u16| {
+            c.core
+                .offboard
+                .streams
+                .iter()
+                .find(|s| s.message_id == id)
+                .map(|s| s.rate_hz)
+        };
+        let with_gcs = DaemonConfig::from_toml(GOOD).expect("valid config");
+        let without = DaemonConfig::from_toml(&GOOD.replace("[gcs]\nforward = \"udpout:127.0.0.1:14550\"", ""))
+            .expect("valid config");
+        assert!(without.gcs.is_none());
+        for (id, gcs_hz) in [(1, Some(5.0)), (2, Some(1.0)), (111, Some(0.0)), (331, Some(50.0))] {
+            assert_eq!(rate(&with_gcs, id), gcs_hz, "message {id} with [gcs]");
+        }
+        for id in [1, 2, 111] {
+            assert_eq!(rate(&without, id), Some(0.0), "message {id} stopped without [gcs]");
+        }
+        // A list of the user's own is what they asked for.
+        let own = GOOD.replace(
+            "[autopilot]",
+            "[[core.offboard.streams]]\nmessage_id = 331\nrate_hz = 30.0\n\n[autopilot]",
+        );
+        let own = DaemonConfig::from_toml(&own).expect("valid config");
+        assert_eq!(own.core.offboard.streams.len(), 1);
+        assert_eq!(rate(&own, 1), None);
     }
 
     #[test]
