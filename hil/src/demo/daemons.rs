@@ -18,8 +18,12 @@ use super::report::round;
 pub struct Usage {
     /// CPU time over wall time while sampled, percent of one core.
     pub cpu_percent: f64,
-    /// Largest resident set seen, MB (10^6 bytes).
+    /// Largest resident set seen, MB (10^6 bytes). Most of it is the executable's code, mapped
+    /// from the file and shared by every process running it (this demo's daemons run the whole
+    /// slung-hil executable)...
     pub max_rss_mb: f64,
+    /// ... and this the daemon's own memory (heap, stacks: RssAnon), MB.
+    pub max_rss_anon_mb: f64,
     /// Seconds over which CPU was measured.
     pub sampled_s: f64,
 }
@@ -33,6 +37,7 @@ pub struct Daemon {
     first: Option<(Instant, f64)>,
     last: Option<(Instant, f64)>,
     max_rss_kb: u64,
+    max_rss_anon_kb: u64,
     pub exit: Option<std::process::ExitStatus>,
 }
 
@@ -57,6 +62,7 @@ impl Daemon {
             first: None,
             last: None,
             max_rss_kb: 0,
+            max_rss_anon_kb: 0,
             exit: None,
         })
     }
@@ -93,8 +99,12 @@ impl Daemon {
             }
             self.last = Some((now, cpu_s));
         }
-        if let Some(kb) = proc_rss_kb(pid) {
+        let process = pid.to_string();
+        if let Some(kb) = proc_status_kb(&process, "VmRSS:") {
             self.max_rss_kb = self.max_rss_kb.max(kb);
+        }
+        if let Some(kb) = proc_status_kb(&process, "RssAnon:") {
+            self.max_rss_anon_kb = self.max_rss_anon_kb.max(kb);
         }
     }
 
@@ -109,6 +119,7 @@ impl Daemon {
         Usage {
             cpu_percent: round(cpu_percent, 2),
             max_rss_mb: round(self.max_rss_kb as f64 * 1024.0 / 1e6, 2),
+            max_rss_anon_mb: round(self.max_rss_anon_kb as f64 * 1024.0 / 1e6, 2),
             sampled_s: round(sampled_s, 1),
         }
     }
@@ -171,11 +182,6 @@ fn clock_ticks_per_s() -> f64 {
     }
 }
 
-/// VmRSS of a process, kB.
-fn proc_rss_kb(pid: u32) -> Option<u64> {
-    proc_status_kb(&pid.to_string(), "VmRSS:")
-}
-
 /// A kB field of /proc/`process`/status (`process` a pid, or "self").
 pub(crate) fn proc_status_kb(process: &str, key: &str) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{process}/status")).ok()?;
@@ -212,6 +218,8 @@ mod tests {
     fn own_process_has_cpu_time_and_memory() {
         let pid = std::process::id();
         assert!(proc_cpu_s(pid).is_some());
-        assert!(proc_rss_kb(pid).is_some_and(|kb| kb > 0));
+        let rss = proc_status_kb("self", "VmRSS:").expect("VmRSS");
+        let anon = proc_status_kb("self", "RssAnon:").expect("RssAnon");
+        assert!(anon > 0 && anon < rss, "RssAnon {anon} kB of VmRSS {rss} kB");
     }
 }

@@ -265,15 +265,16 @@ pub fn markdown(f: &Flight, s: &Summary, plots: &[String]) -> String {
     }
     let _ = writeln!(
         md,
-        "\n## Daemons\n\n| drone | CPU % of a core | max RSS MB | exit |\n|---|---|---|---|"
+        "\n## Daemons\n\n| drone | CPU % of a core | max RSS MB | of it, its own (anonymous) MB | exit |\n|---|---|---|---|---|"
     );
     for d in &s.daemons {
         let _ = writeln!(
             md,
-            "| {} | {:.2} | {:.1} | {} |",
+            "| {} | {:.2} | {:.1} | {:.1} | {} |",
             d.drone,
             d.usage.cpu_percent,
             d.usage.max_rss_mb,
+            d.usage.max_rss_anon_mb,
             if d.killed_by_demo {
                 "killed (fault)".to_string()
             } else {
