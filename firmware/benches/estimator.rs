@@ -1,5 +1,6 @@
 //! Estimator step costs: one prediction (IMU, cable model) and one marker measurement update
-//! (IPPE + choice + composition + gated update), on time and 100 ms late (history replay).
+//! (IPPE + choice + composition + gated update), on time and 100 ms late (history replay of IMU
+//! or cable-model steps).
 
 use std::hint::black_box;
 
@@ -158,6 +159,15 @@ fn benches(c: &mut Criterion) {
         b.iter_batched_ref(
             || est.clone(),
             |e| e.update_marker(black_box(&late)),
+            BatchSize::SmallInput,
+        )
+    });
+    // The daemon's case: the history the late marker replays is cable-model steps.
+    let late_cable = observation(t_cable - 100_000, 2);
+    c.bench_function("update_marker_100ms_late_cable", |b| {
+        b.iter_batched_ref(
+            || est_cable.clone(),
+            |e| e.update_marker(black_box(&late_cable)),
             BatchSize::SmallInput,
         )
     });

@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3, Vector4};
 
 use super::cable::{LoadModel, MAX_DRONES};
 use super::history::{History, Snapshot, Step};
-use super::predict::{MAX_STEP_S, PredictInput, ProcessNoise, predict_cable, predict_imu};
+use super::predict::{CableJacobian, MAX_STEP_S, PredictInput, ProcessNoise, Steps, predict_cable, predict_imu};
 use super::state::{ATT, Cov, LoadState, POS, RATE, VEL};
 use super::update::{Gate, update_pose};
 use crate::vision::{
@@ -209,6 +209,7 @@ pub struct Estimator<const H: usize = DEFAULT_HISTORY> {
     last_accepted_us: u64,
     rejections_in_row: u32,
     history: History<H>,
+    cable_jacobian: CableJacobian,
     drone_poses: [Option<(u64, DronePose)>; MAX_DRONES],
     last_choice: [Option<(u64, Rotation3<f64>)>; MAX_DRONES],
     stats: EstimatorStats,
@@ -230,6 +231,7 @@ impl<const H: usize> Estimator<H> {
             last_accepted_us: 0,
             rejections_in_row: 0,
             history: History::default(),
+            cable_jacobian: CableJacobian::default(),
             drone_poses: [None; MAX_DRONES],
             last_choice: [None; MAX_DRONES],
             stats: EstimatorStats::default(),
@@ -299,7 +301,14 @@ impl<const H: usize> Estimator<H> {
                 },
                 input: *input,
             });
-            propagate(&self.config, &mut self.x, &mut self.p, now, input);
+            propagate(
+                &self.config,
+                &mut self.x,
+                &mut self.p,
+                now,
+                input,
+                &mut self.cable_jacobian,
+            );
         }
         self.time_us = Some(t);
         Ok(())
@@ -511,6 +520,7 @@ impl<const H: usize> Estimator<H> {
         }
         self.p = p;
         self.history.clear();
+        self.cable_jacobian.clear();
         self.initialized = true;
         self.rejections_in_row = 0;
         self.last_accepted_us = capture_us.max(now_us.saturating_sub(self.config.max_coast_us / 2));
@@ -525,7 +535,7 @@ impl<const H: usize> Estimator<H> {
             step.before.x = x;
             step.before.p = p;
             let (from, input) = (step.before.time_us, step.input);
-            propagate(&self.config, &mut x, &mut p, from, &input);
+            propagate(&self.config, &mut x, &mut p, from, &input, &mut self.cable_jacobian);
         }
         self.x = x;
         self.p = p;
@@ -533,7 +543,14 @@ impl<const H: usize> Estimator<H> {
 }
 
 /// Integrates one input from `from_us` to its timestamp in steps of at most `MAX_STEP_S`.
-fn propagate(config: &EstimatorConfig, x: &mut LoadState, p: &mut Cov, from_us: u64, input: &PredictInput) {
+fn propagate(
+    config: &EstimatorConfig,
+    x: &mut LoadState,
+    p: &mut Cov,
+    from_us: u64,
+    input: &PredictInput,
+    jacobian: &mut CableJacobian,
+) {
     let total_s = input.timestamp_us().saturating_sub(from_us) as f64 * 1e-6;
     let steps = libm::ceil(total_s / MAX_STEP_S).max(1.0);
     let dt_s = total_s / steps;
@@ -545,7 +562,12 @@ fn propagate(config: &EstimatorConfig, x: &mut LoadState, p: &mut Cov, from_us: 
             }
         }
         PredictInput::Cable(sample) => {
-            predict_cable(x, p, sample, dt_s, steps, &config.load, &config.process);
+            let steps = Steps {
+                from_us,
+                dt_s,
+                count: steps,
+            };
+            predict_cable(x, p, sample, steps, &config.load, &config.process, jacobian);
         }
     }
 }

@@ -61,6 +61,20 @@ pub const MAX_STEP_S: f64 = 0.01;
 /// How long the cable model's Jacobian is used for before it is taken again: all the steps of
 /// one input at the daemon's rates (inputs about 13 ms apart), two of the longest steps.
 pub const JACOBIAN_REUSE_S: f64 = 0.02;
+const JACOBIAN_REUSE_US: u64 = (JACOBIAN_REUSE_S * 1e6) as u64;
+
+/// The cable model's last Jacobian and the step time it was taken at. It is kept across inputs
+/// too: a late measurement's replay re-runs steps within [`JACOBIAN_REUSE_S`] of where their
+/// Jacobian was taken the first time, before or after (the replay steps back in time).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CableJacobian(Option<(u64, SMatrix<f64, 6, N>)>);
+
+impl CableJacobian {
+    /// After a jump of the state (a re-initialisation) the old one no longer applies.
+    pub fn clear(&mut self) {
+        self.0 = None;
+    }
+}
 
 /// Propagates with one IMU sample held over `dt_s`.
 pub fn predict_imu(x: &mut LoadState, p: &mut Cov, imu: &ImuSample, dt_s: f64, noise: &ProcessNoise) {
@@ -104,26 +118,34 @@ pub fn predict_imu(x: &mut LoadState, p: &mut Cov, imu: &ImuSample, dt_s: f64, n
     propagate_covariance(p, &f, &q);
 }
 
-/// Propagates with the cable model driven by the drones' motion, over `steps` steps of `dt_s`.
+/// Equal steps of an input's propagation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Steps {
+    pub from_us: u64,
+    pub dt_s: f64,
+    pub count: u32,
+}
+
+/// Propagates with the cable model driven by the drones' motion over `steps`.
 ///
-/// The model's Jacobian is kept for up to [`JACOBIAN_REUSE_S`] of steps: it costs an evaluation
-/// of the model per error-state component, and the steps of one input are a few milliseconds
+/// The model's Jacobian is used for up to [`JACOBIAN_REUSE_S`] of steps ([`CableJacobian`]): it
+/// costs an evaluation of the model per error-state component, and steps are a few milliseconds
 /// apart. Returns `false` when the cable geometry was degenerate at some step (that step only
 /// adds process noise).
 pub fn predict_cable(
     x: &mut LoadState,
     p: &mut Cov,
     sample: &CableSample,
-    dt_s: f64,
-    steps: u32,
+    steps: Steps,
     model: &LoadModel,
     noise: &ProcessNoise,
+    jacobian: &mut CableJacobian,
 ) -> bool {
     let drones = &sample.drones[..sample.count.min(MAX_DRONES)];
-    let reuse_steps = libm::floor(JACOBIAN_REUSE_S / dt_s).max(1.0) as u32;
-    let mut jac: Option<(u32, SMatrix<f64, 6, N>)> = None;
+    let dt_s = steps.dt_s;
     let mut all_valid = true;
-    for step in 0..steps {
+    for step in 0..steps.count {
+        let step_us = steps.from_us + libm::round(f64::from(step) * dt_s * 1e6) as u64;
         let Some(CableDynamics {
             acc_ned_m_s2: acc,
             ang_acc_frd_rad_s2: alpha,
@@ -135,9 +157,14 @@ pub fn predict_cable(
             all_valid = false;
             continue;
         };
-        let j = match jac {
-            Some((taken, j)) if step - taken < reuse_steps => j,
-            _ => jac.insert((step, cable_jacobian(x, drones, model, &acc, &alpha))).1,
+        let j = match jacobian.0 {
+            Some((taken_us, j)) if step_us.abs_diff(taken_us) < JACOBIAN_REUSE_US => j,
+            _ => {
+                jacobian
+                    .0
+                    .insert((step_us, cable_jacobian(x, drones, model, &acc, &alpha)))
+                    .1
+            }
         };
         step_cable(x, p, &acc, &alpha, &j, dt_s, noise);
     }
@@ -245,20 +272,31 @@ mod tests {
         (truth(t_s).state, sample)
     }
 
-    fn run(steps_per_call: &[u32], dt_s: f64) -> (LoadState, Cov) {
+    /// Calls of `steps` steps of `dt_s` each, one after the other from 1 s, sharing `jacobian`
+    /// (none: each call a fresh one).
+    fn run(steps_per_call: &[u32], dt_s: f64, mut jacobian: Option<&mut CableJacobian>) -> (LoadState, Cov) {
         let (mut x, sample) = circling(1.0);
         let mut p = Cov::identity() * 1e-3;
         let thesis = config(&Scenario::thesis(0, false));
+        let mut from_us = sample.timestamp_us;
         for &steps in steps_per_call {
+            let mut fresh = CableJacobian::default();
+            let jacobian = jacobian.as_deref_mut().unwrap_or(&mut fresh);
+            let span = Steps {
+                from_us,
+                dt_s,
+                count: steps,
+            };
             assert!(predict_cable(
                 &mut x,
                 &mut p,
                 &sample,
-                dt_s,
-                steps,
+                span,
                 &thesis.load,
-                &thesis.process
+                &thesis.process,
+                jacobian
             ));
+            from_us += (f64::from(steps) * dt_s * 1e6).round() as u64;
         }
         (x, p)
     }
@@ -267,17 +305,22 @@ mod tests {
     fn the_cable_jacobian_is_kept_for_twenty_milliseconds_of_steps() {
         // One input's two 6.5 ms steps keep the first one's Jacobian; the mean takes the model
         // at each step either way.
-        let (x_kept, p_kept) = run(&[2], 0.0065);
-        let (x_fresh, p_fresh) = run(&[1, 1], 0.0065);
+        let (x_kept, p_kept) = run(&[2], 0.0065, None);
+        let (x_fresh, p_fresh) = run(&[1, 1], 0.0065, None);
         assert_eq!(x_kept, x_fresh);
         assert_ne!(p_kept, p_fresh, "the second step took a Jacobian of its own");
         // Over the step the load moves 1 cm against drones held at the sample and the Jacobian
         // by 1.4 %: the covariance moves by a fraction of that.
         let change = (p_kept - p_fresh).norm() / p_fresh.norm();
         assert!(change < 0.01, "covariance changed by {change:e}");
+        // Kept across inputs too: two inputs of one step share it as one input of two does.
+        let mut shared = CableJacobian::default();
+        assert_eq!(run(&[1, 1], 0.0065, Some(&mut shared)), (x_kept, p_kept));
         // Four 10 ms steps take it again at the third, as two inputs of two steps do.
-        let (x_long, p_long) = run(&[4], 0.01);
-        let (x_pairs, p_pairs) = run(&[2, 2], 0.01);
+        let (x_long, p_long) = run(&[4], 0.01, None);
+        let (x_pairs, p_pairs) = run(&[2, 2], 0.01, None);
         assert_eq!((x_long, p_long), (x_pairs, p_pairs));
+        let mut shared = CableJacobian::default();
+        assert_eq!(run(&[1, 1, 1, 1], 0.01, Some(&mut shared)), (x_long, p_long));
     }
 }
