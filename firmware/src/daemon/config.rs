@@ -12,7 +12,7 @@ use serde::Deserialize;
 use nalgebra::Vector3;
 
 pub use crate::config::EstimatorTuning;
-use crate::config::{CoreConfig, OffboardConfig};
+use crate::config::{CoreConfig, DEFAULT_STREAMS};
 use crate::estimation::MarkerCamera;
 use crate::vision::{Camera, CameraMount, Intrinsics};
 
@@ -362,7 +362,8 @@ impl DaemonConfig {
     /// them, as nothing else reads them. A stream list of the user's own stays as it is.
     fn with_gcs_streams(mut self) -> Self {
         let streams = &mut self.core.offboard.streams;
-        if self.gcs.is_some() && *streams == OffboardConfig::default().streams {
+        let default = streams.iter().map(|s| (s.message_id, s.rate_hz)).eq(DEFAULT_STREAMS);
+        if self.gcs.is_some() && default {
             for s in streams.iter_mut() {
                 if let Some((_, hz)) = GCS_STREAMS.iter().find(|(id, _)| *id == s.message_id) {
                     s.rate_hz = *hz;

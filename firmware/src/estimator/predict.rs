@@ -58,8 +58,9 @@ pub struct ProcessNoise {
 /// The longest step integrated in one go; longer gaps are split.
 pub const MAX_STEP_S: f64 = 0.01;
 
-/// How long the cable model's Jacobian is used for before it is taken again: all the steps of
-/// one input at the daemon's rates (inputs about 13 ms apart), two of the longest steps.
+/// How long the cable model's Jacobian is used for before it is taken again, within one input
+/// and across inputs ([`CableJacobian`]): two of the longest steps, a few inputs at the daemon's
+/// rates.
 pub const JACOBIAN_REUSE_S: f64 = 0.02;
 const JACOBIAN_REUSE_US: u64 = (JACOBIAN_REUSE_S * 1e6) as u64;
 

@@ -99,12 +99,14 @@ impl Daemon {
             }
             self.last = Some((now, cpu_s));
         }
-        let process = pid.to_string();
-        if let Some(kb) = proc_status_kb(&process, "VmRSS:") {
-            self.max_rss_kb = self.max_rss_kb.max(kb);
-        }
-        if let Some(kb) = proc_status_kb(&process, "RssAnon:") {
-            self.max_rss_anon_kb = self.max_rss_anon_kb.max(kb);
+        // One read of the status file for both figures.
+        if let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) {
+            if let Some(kb) = parse_status_kb(&status, "VmRSS:") {
+                self.max_rss_kb = self.max_rss_kb.max(kb);
+            }
+            if let Some(kb) = parse_status_kb(&status, "RssAnon:") {
+                self.max_rss_anon_kb = self.max_rss_anon_kb.max(kb);
+            }
         }
     }
 
