@@ -91,17 +91,17 @@ fn bad_world_file_is_a_clear_error() {
 #[test]
 fn bench_runs_the_chosen_case_and_names_the_cases_when_none_matches() {
     let out = sim()
-        .args(["bench", "--json", "--case", "taut, 400 Hz"])
+        .args(["bench", "--json", "--case", "taut, 500 Hz (step limit)"])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let cases = v["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 1);
-    assert_eq!(cases[0]["name"], "3 drones, taut, 400 Hz");
+    assert_eq!(cases[0]["name"], "3 drones, taut, 500 Hz (step limit)");
     assert_eq!(
         (cases[0]["dt_s"].as_f64(), cases[0]["sim_s"].as_f64()),
-        (Some(0.0025), Some(60.0))
+        (Some(0.002), Some(60.0))
     );
 
     let out = sim().args(["bench", "--case", "no such case"]).output().unwrap();

@@ -51,18 +51,24 @@ pub struct CaseSpec {
 }
 
 /// The cases the issue asks for (3 drones taut, 3 and 8 drones with 15-link chains) plus elastic,
-/// each at the default 1 kHz step and at 400 Hz, PX4's rate-loop rate (IMU_GYRO_RATEMAX). The
-/// constraints are unconditionally stable, so the stiffest explicit parts, ground contact and the
-/// rate loop, are what bound the step; both are comfortable at 2.5 ms.
+/// each at the default 1 kHz step and at the world's step limit ([`WorldConfig::step_limit_s`]:
+/// the rate loop's period, 2 ms, which is shorter than ground contact's stability limit; the
+/// cables' constraints are solved implicitly and set none).
 pub fn default_cases() -> Vec<CaseSpec> {
     let mut cases = Vec::new();
-    for (dt_s, rate) in [(0.001, "1 kHz"), (0.0025, "400 Hz")] {
+    for at_limit in [false, true] {
         for (what, model, links, drones, sim_s) in [
             ("taut", CableModel::Taut, 1, 3, 60.0),
             ("elastic", CableModel::Elastic, 1, 3, 60.0),
             ("15-link chains", CableModel::Chain, 15, 3, 20.0),
             ("15-link chains", CableModel::Chain, 15, 8, 10.0),
         ] {
+            let (dt_s, rate) = if at_limit {
+                let dt_s = case_config(model, links, drones).step_limit_s();
+                (dt_s, format!("{:.0} Hz (step limit)", 1.0 / dt_s))
+            } else {
+                (0.001, "1 kHz".to_string())
+            };
             cases.push(CaseSpec {
                 name: format!("{drones} drones, {what}, {rate}"),
                 model,

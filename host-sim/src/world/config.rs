@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use super::body::V3;
 use super::controller::ControllerParams;
 use super::drone::DroneParams;
 use super::load::LoadParams;
@@ -341,8 +342,26 @@ impl Scenario {
         if (self.sim.dt_s * 1e6 - (self.sim.dt_s * 1e6).round()).abs() > 1e-6 {
             return bad("sim.dt_s", "must be a whole number of microseconds");
         }
+        let limit = WorldConfig::from_scenario(self).step_limit_s();
+        if !within_step_limit(self.sim.dt_s, limit) {
+            return bad("sim.dt_s", &step_limit_message(limit));
+        }
         Ok(())
     }
+}
+
+/// Whether a step fits the world's [`WorldConfig::step_limit_s`] (a step of exactly the rate loop's
+/// period, as parsed from a file, counts).
+fn within_step_limit(dt_s: f64, limit_s: f64) -> bool {
+    dt_s <= limit_s * (1.0 + 1e-9)
+}
+
+fn step_limit_message(limit_s: f64) -> String {
+    format!(
+        "must be at most {:.6} s: the rate loop runs once a step at most, and ground contact is \
+         stable only below that",
+        limit_s
+    )
 }
 
 /// Cable parameters as the world uses them (effects already applied).
@@ -564,6 +583,33 @@ impl WorldConfig {
         }
     }
 
+    /// The longest step the world takes faithfully: no longer than the period of its fastest loop
+    /// (the rate loop runs at most once a step, so a longer one would slow it) and within the
+    /// stability limit of its stiffest explicit part, ground contact (see
+    /// [`super::ground::Contact::step_limit_s`]). The cables need no limit: their constraints and
+    /// elasticity are solved implicitly, and chain nodes' drag is semi-implicit.
+    pub fn step_limit_s(&self) -> f64 {
+        let end_mass = super::cable::Cables::end_mass_kg(&self.cable);
+        let g = self.gravity_m_s2;
+        let contact = |mass_kg: f64, inertia: [f64; 3], points: &[V3]| {
+            super::ground::Contact::new(&self.ground, mass_kg, 4, g).step_limit_s(
+                mass_kg,
+                &V3::from(inertia),
+                points,
+                g,
+            )
+        };
+        let feet = self.drone.feet_frd_m.map(V3::from);
+        let load_mass = self.load.mass_kg + self.drones as f64 * end_mass;
+        let mut limit = 1.0 / self.controller.rate_loop_hz;
+        if self.ground.enabled {
+            limit = limit
+                .min(contact(self.drone.mass_kg + end_mass, self.drone.inertia_kg_m2, &feet))
+                .min(contact(load_mass, self.load.inertia_kg_m2, &self.load.corners_frd()));
+        }
+        limit
+    }
+
     /// Checks values that code (not a file) may have set badly.
     pub fn check(&self) -> Result<(), ConfigError> {
         let bad = |key: &'static str, message: &str| {
@@ -581,6 +627,10 @@ impl WorldConfig {
         }
         if !(self.dt_s > 0.0 && self.dt_s <= 0.01) {
             return bad("dt_s", "must be within 0 and 0.01 s");
+        }
+        let limit = self.step_limit_s();
+        if !within_step_limit(self.dt_s, limit) {
+            return bad("dt_s", &step_limit_message(limit));
         }
         if self.cable.length_m.is_nan() || self.cable.length_m <= 0.05 {
             return bad("cable.length_m", "must be above 0.05 m");
@@ -710,5 +760,27 @@ camera_blackout = [{ drone = 2, start_s = 5.0, duration_s = 1.0 }]
         let text = "[sensors]\ncamera_blackout = [{ drone = 9, start_s = 1.0, duration_s = 1.0 }]\n";
         let msg = Scenario::from_toml_str(text, "b.toml").unwrap_err().to_string();
         assert!(msg.contains("camera_blackout"), "{msg}");
+    }
+
+    #[test]
+    fn a_step_beyond_the_step_limit_is_rejected_naming_sim_dt_s() {
+        // The rate loop's period (500 Hz) is the limit; ground contact allows 5 ms.
+        assert_eq!(WorldConfig::default().step_limit_s(), 0.002);
+        Scenario::from_toml_str("[sim]\ndt_s = 0.002\n", "ok.toml").unwrap();
+        let msg = Scenario::from_toml_str("[sim]\ndt_s = 0.0025\n", "long.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("long.toml") && msg.contains("sim.dt_s") && msg.contains("0.002"),
+            "{msg}"
+        );
+        // A slower rate loop moves the limit to ground contact's, which code can also overstep.
+        let mut cfg = WorldConfig::default();
+        cfg.controller.rate_loop_hz = 100.0;
+        let contact = cfg.step_limit_s();
+        assert!(contact > 0.004 && contact < 0.006, "{contact}");
+        cfg.dt_s = 0.008;
+        let msg = cfg.check().unwrap_err().to_string();
+        assert!(msg.contains("dt_s"), "{msg}");
     }
 }

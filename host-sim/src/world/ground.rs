@@ -2,8 +2,13 @@
 //! friction. The stiffness is set from the body's weight so it rests with a small, fixed compression,
 //! which keeps the contact frequency well inside the step's stability limit.
 
+use nalgebra::{SMatrix, SVector};
+
 use super::body::{RigidBody, V3};
 use super::config::GroundConfig;
+
+/// Headroom kept below the contact's stability limit by [`Contact::step_limit_s`].
+const STEP_MARGIN: f64 = 0.8;
 
 /// Contact parameters for one body with `points` contact points.
 #[derive(Debug, Clone, Copy)]
@@ -35,6 +40,74 @@ impl Contact {
     pub fn reaching(mut self, points_frd: &[V3]) -> Self {
         self.reach_m = points_frd.iter().map(|p| p.norm()).fold(0.0, f64::max);
         self
+    }
+
+    /// The longest step at which a body of `mass_kg` and principal `inertia_kg_m2` resting level on
+    /// its lowest `points_frd` stays well inside the stability limit of the world's explicit
+    /// (symplectic Euler) step: [`STEP_MARGIN`] of the largest step whose amplification matrix, for
+    /// the contact linearised at rest (normal springs and dampers, friction in its viscous regime),
+    /// has no eigenvalue outside the unit circle. Coupled modes (a foot's spring pitches the body as
+    /// well as lifting it) are what bound it, so it takes the whole 6-DOF system rather than a
+    /// per-point frequency.
+    pub fn step_limit_s(&self, mass_kg: f64, inertia_kg_m2: &V3, points_frd: &[V3], gravity_m_s2: f64) -> f64 {
+        let lowest = points_frd.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+        let resting = || points_frd.iter().filter(move |p| p.z >= lowest - 1e-9);
+        if resting().next().is_none() {
+            return f64::INFINITY;
+        }
+        let normal_n = mass_kg * gravity_m_s2 / resting().count() as f64;
+        let friction_n_s_m = self.friction * normal_n / self.slip_eps_m_s;
+        let mut stiffness = SMatrix::<f64, 6, 6>::zeros();
+        let mut damping = SMatrix::<f64, 6, 6>::zeros();
+        // Generalised direction of a force along `dir` at `r`: (dir, r x dir).
+        let row = |r: &V3, dir: V3| {
+            let m = r.cross(&dir);
+            SVector::<f64, 6>::from_column_slice(&[dir.x, dir.y, dir.z, m.x, m.y, m.z])
+        };
+        for r in resting() {
+            let n = row(r, V3::z());
+            stiffness += n * n.transpose() * self.stiffness_n_m;
+            damping += n * n.transpose() * self.damping_n_s_m;
+            for t in [V3::x(), V3::y()] {
+                let t = row(r, t);
+                damping += t * t.transpose() * friction_n_s_m;
+            }
+        }
+        let inv_mass = SVector::<f64, 6>::from_column_slice(&[
+            1.0 / mass_kg,
+            1.0 / mass_kg,
+            1.0 / mass_kg,
+            1.0 / inertia_kg_m2.x,
+            1.0 / inertia_kg_m2.y,
+            1.0 / inertia_kg_m2.z,
+        ]);
+        let (a_k, a_c) = (
+            SMatrix::from_diagonal(&inv_mass) * stiffness,
+            SMatrix::from_diagonal(&inv_mass) * damping,
+        );
+        // v' = v - h (A_c v + A_k x), x' = x + h v': stable while every eigenvalue has |.| <= 1
+        // (free directions keep a double eigenvalue at 1, hence the tolerance).
+        let stable = |h: f64| {
+            let eye = SMatrix::<f64, 6, 6>::identity();
+            let vv = eye - a_c * h;
+            let vx = -a_k * h;
+            let mut step = SMatrix::<f64, 12, 12>::zeros();
+            step.fixed_view_mut::<6, 6>(0, 0).copy_from(&vv);
+            step.fixed_view_mut::<6, 6>(0, 6).copy_from(&vx);
+            step.fixed_view_mut::<6, 6>(6, 0).copy_from(&(vv * h));
+            step.fixed_view_mut::<6, 6>(6, 6).copy_from(&(eye + vx * h));
+            step.complex_eigenvalues().iter().all(|e| e.norm() <= 1.0 + 1e-6)
+        };
+        // The stable steps run from zero to the limit: bisect for it on a log scale.
+        let (mut lo, mut hi) = (1e-6_f64, 1.0_f64);
+        if !stable(lo) {
+            return 0.0;
+        }
+        for _ in 0..50 {
+            let mid = (lo * hi).sqrt();
+            if stable(mid) { lo = mid } else { hi = mid }
+        }
+        STEP_MARGIN * lo
     }
 
     /// Adds contact forces and torques of the body-frame points to the body; returns the total
@@ -69,5 +142,69 @@ impl Contact {
             normal_total += normal;
         }
         normal_total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ground(friction: f64) -> GroundConfig {
+        GroundConfig {
+            enabled: true,
+            compression_m: 0.002,
+            damping_ratio: 0.7,
+            friction,
+        }
+    }
+
+    #[test]
+    fn one_frictionless_point_under_the_centre_has_the_damped_oscillators_step_limit() {
+        let (mass, g) = (2.0, 9.81);
+        let cfg = ground(0.0);
+        let contact = Contact::new(&cfg, mass, 1, g);
+        let limit = contact.step_limit_s(mass, &V3::new(0.02, 0.02, 0.04), &[V3::zeros()], g) / STEP_MARGIN;
+        // Symplectic Euler on x'' + 2 z w x' + w^2 x = 0 is stable for w h < 2 (sqrt(1 + z^2) - z).
+        let (w, z) = ((g / cfg.compression_m).sqrt(), cfg.damping_ratio);
+        let want = 2.0 * ((1.0 + z * z).sqrt() - z) / w;
+        assert!((limit / want - 1.0).abs() < 1e-3, "{limit} s, analytic {want} s");
+    }
+
+    /// Largest speed of a drone resting on its feet over the last half of 4 s of steps of `dt_s`.
+    fn resting_speed(dt_s: f64) -> f64 {
+        let p = crate::world::drone::DroneParams::x500();
+        let feet = p.feet_frd_m.map(V3::from);
+        let contact = Contact::new(&ground(0.6), p.mass_kg, 4, 9.81).reaching(&feet);
+        let mut body = RigidBody::new(p.mass_kg, V3::from(p.inertia_kg_m2));
+        // Nudged off its rest so every mode rings.
+        body.pos_ned_m = V3::new(0.0, 0.0, -0.12 + 0.004);
+        body.omega_frd_rad_s = V3::new(0.3, -0.2, 0.1);
+        body.refresh_frames();
+        let steps = (4.0 / dt_s) as usize;
+        let mut fastest: f64 = 0.0;
+        for i in 0..steps {
+            contact.apply(&mut body, &feet);
+            body.predict(dt_s, 9.81);
+            body.finish(dt_s);
+            if i > steps / 2 {
+                fastest = fastest.max(body.vel_ned_m_s.norm() + body.omega_frd_rad_s.norm() * 0.17);
+            }
+        }
+        fastest
+    }
+
+    #[test]
+    fn a_drone_rests_still_at_the_step_limit_and_chatters_well_beyond_it() {
+        let p = crate::world::drone::DroneParams::x500();
+        let feet = p.feet_frd_m.map(V3::from);
+        let limit = Contact::new(&ground(0.6), p.mass_kg, 4, 9.81).step_limit_s(
+            p.mass_kg,
+            &V3::from(p.inertia_kg_m2),
+            &feet,
+            9.81,
+        );
+        assert!(resting_speed(limit) < 1e-9, "at {limit} s: {}", resting_speed(limit));
+        let beyond = 1.6 * limit / STEP_MARGIN;
+        assert!(resting_speed(beyond) > 1e-3, "at {beyond} s: {}", resting_speed(beyond));
     }
 }

@@ -43,6 +43,9 @@
 //!
 //! # Known limits
 //!
+//! - The step is at most [`WorldConfig::step_limit_s`]: the rate loop's period (2 ms), since each
+//!   loop runs at most once a step, and within ground contact's stability limit (5 ms less a
+//!   margin). Configurations asking for more are rejected.
 //! - `taut` and `elastic` cables linearise at the start of the step (SHAKE): the undamped system
 //!   keeps its energy (test: < 0.1 % over 60 s). `chain` re-linearises at every iterate, which is
 //!   unconditionally stable for light nodes but adds a little numerical damping.
