@@ -69,6 +69,10 @@ pub struct RigidBody {
     /// World inverse inertia at the start of the step, which serves the whole step: it only enters
     /// linearisations and impulses, where a rotation of w dt changes nothing that matters.
     pub(crate) inv_inertia_world: Matrix3<f64>,
+    /// Whether a constraint may pull the body off its centre of mass (a cable attached off it):
+    /// only then does anything read `inv_inertia_world`, which otherwise stays zero and costs
+    /// nothing per step. Drones hooked at their centres (the default) are not.
+    pub(crate) levered: bool,
     /// Inverse mass and principal inverse inertia for this step, so the hot paths multiply instead
     /// of dividing. Zero when held, as `inv_inertia_world` is: that is how the solver and impulses
     /// leave a held body in place.
@@ -96,6 +100,7 @@ impl RigidBody {
             prev_rot: Matrix3::identity(),
             rot: Matrix3::identity(),
             inv_inertia_world: Matrix3::zeros(),
+            levered: true,
             step_inv_mass: 0.0,
             step_inv_inertia: V3::zeros(),
             force_ned: V3::zeros(),
@@ -127,6 +132,9 @@ impl RigidBody {
         }
         self.step_inv_mass = 1.0 / self.mass_kg;
         self.step_inv_inertia = self.inertia_kg_m2.map(|i| 1.0 / i);
+        if !self.levered {
+            return;
+        }
         // R diag(d) R^T with the columns of R scaled first: a fixed-size product nalgebra unrolls.
         let rot = &self.rot;
         let d = &self.step_inv_inertia;

@@ -131,7 +131,8 @@ impl World {
         let d = &cfg.drone;
         let feet = d.feet_frd_m.map(V3::from);
         let load_corners = cfg.load.corners_frd();
-        let drone_body = RigidBody::new(d.mass_kg + end_mass, V3::from(d.inertia_kg_m2));
+        let mut drone_body = RigidBody::new(d.mass_kg + end_mass, V3::from(d.inertia_kg_m2));
+        drone_body.levered = cfg.drone_attach_frd_m != [0.0; 3];
         let mut load = RigidBody::new(cfg.load.mass_kg + n as f64 * end_mass, V3::from(cfg.load.inertia_kg_m2));
         let load_attach = (0..n).map(|i| cfg.load.attachment_frd(i, n)).collect();
         let cables = Cables::new(&cfg.cable, n, V3::from(cfg.drone_attach_frd_m), load_attach);

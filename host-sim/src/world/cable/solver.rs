@@ -105,6 +105,20 @@ fn body_w(body: &RigidBody, r: &V3, dir: &V3) -> f64 {
 /// is the solve's latency. A non-positive pivot (a constraint with no mobility) gets a zero
 /// multiplier.
 fn spd_solve(n: usize, a: &mut [f64], b: &mut [f64], x: &mut [f64]) {
+    // The formations people fly, sized at compile time: the loops unroll and lose their bounds
+    // checks (the 3-drone solve took 360 instructions a step, most of them loop overhead).
+    match n {
+        2 => ldl_solve(2, a, b, x),
+        3 => ldl_solve(3, a, b, x),
+        4 => ldl_solve(4, a, b, x),
+        _ => ldl_solve(n, a, b, x),
+    }
+}
+
+/// [`spd_solve`]'s factorisation and substitutions, inlined into each size it is called with.
+#[inline(always)]
+fn ldl_solve(n: usize, a: &mut [f64], b: &mut [f64], x: &mut [f64]) {
+    let (a, b, x) = (&mut a[..n * n], &mut b[..n], &mut x[..n]);
     let mut pivot = [0.0; crate::world::MAX_DRONES];
     // Reciprocal pivots (0 for a dropped one): one division per row serves every use of it.
     let mut inv_pivot = [0.0; crate::world::MAX_DRONES];
