@@ -176,6 +176,39 @@ impl Segment {
     }
 }
 
+/// The Thomas algorithm's forward sweep over one cable's rows, in order.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sweep {
+    /// The previous row's coupling to this one, its modified super-diagonal and solution.
+    e_prev: f64,
+    cp_prev: f64,
+    y_prev: f64,
+}
+
+impl Sweep {
+    /// Sweeps `seg`'s row, whose coupling to the next row is `off`; keeps c' and y in `seg` and
+    /// returns the reciprocal of the modified diagonal (one division serves y, c' and z).
+    #[inline(always)]
+    fn row(&mut self, seg: &mut Segment, alpha_t: f64, off: f64) -> f64 {
+        let (diag, rhs) = if seg.active {
+            (seg.base_diag, -seg.stretch_m - alpha_t * seg.lambda)
+        } else {
+            (1.0, 0.0)
+        };
+        let inv_m = 1.0 / (diag - self.e_prev * self.cp_prev);
+        let y = (rhs - self.e_prev * self.y_prev) * inv_m;
+        let cp = off * inv_m;
+        seg.cprime = cp;
+        seg.y = y;
+        *self = Self {
+            e_prev: off,
+            cp_prev: cp,
+            y_prev: y,
+        };
+        inv_m
+    }
+}
+
 /// Each cable's index, segments (`k` of them), drone and load attachment point (FRD).
 #[inline]
 fn per_cable<'a>(
@@ -232,50 +265,9 @@ impl Cables {
         let km1 = k - 1;
         let near_m = -1e-3 * self.seg_len_m;
         for _ in 0..iterations {
-            // Linearising at the current iterate also measures its violations.
-            self.linearize(drones, load, alpha_t, w_node);
-            for segs in self.segs.chunks_exact_mut(k) {
-                for seg in segs.iter_mut() {
-                    seg.update_active(near_m);
-                }
-                // Thomas algorithm for the right-hand side (y) and the unit last row (z). Inactive
-                // rows are identity rows with a zero right-hand side and no coupling.
-                let (mut e_prev, mut cp_prev, mut y_prev) = (0.0, 0.0, 0.0);
-                for s in 0..k {
-                    let seg = segs[s];
-                    let (diag, rhs) = if seg.active {
-                        (seg.base_diag, -seg.stretch_m - alpha_t * seg.lambda)
-                    } else {
-                        (1.0, 0.0)
-                    };
-                    // One division per row: the reciprocal serves y, c' and z.
-                    let inv_m = 1.0 / (diag - e_prev * cp_prev);
-                    let y = (rhs - e_prev * y_prev) * inv_m;
-                    if s < km1 {
-                        let off = if seg.active && segs[s + 1].active {
-                            seg.base_off
-                        } else {
-                            0.0
-                        };
-                        let cp = off * inv_m;
-                        segs[s].cprime = cp;
-                        segs[s].y = y;
-                        (e_prev, cp_prev) = (off, cp);
-                    } else {
-                        // The unit right-hand side sits in the last row only.
-                        segs[s].cprime = 0.0;
-                        segs[s].y = y;
-                        segs[s].z = inv_m;
-                    }
-                    y_prev = y;
-                }
-                let (mut y_next, mut z_next) = (segs[km1].y, segs[km1].z);
-                for seg in segs[..km1].iter_mut().rev() {
-                    seg.y -= seg.cprime * y_next;
-                    seg.z = -(seg.cprime * z_next);
-                    (y_next, z_next) = (seg.y, seg.z);
-                }
-            }
+            // Linearising at the current iterate also measures its violations, and the Thomas
+            // sweeps run on the rows as they come.
+            self.linearize_and_sweep(drones, load, alpha_t, w_node, near_m);
             // The last segments' multipliers from the Schur complement on the load:
             // (I + Z S) x = y with Z = diag(z_last), symmetric as (Z^-1 + S) x = Z^-1 y.
             if coupled {
@@ -302,18 +294,7 @@ impl Cables {
                 }
                 spd_solve(n, &mut sc.m_mat, &mut sc.b, &mut sc.x);
             }
-            for (c, segs) in self.segs.chunks_exact_mut(k).enumerate() {
-                let sigma: f64 = if coupled {
-                    let row = &self.scratch.s_mat[c * n..(c + 1) * n];
-                    row.iter().zip(&self.scratch.x).map(|(s, x)| s * x).sum()
-                } else {
-                    0.0
-                };
-                for seg in segs.iter_mut() {
-                    seg.accumulate(if seg.active { seg.y - seg.z * sigma } else { 0.0 });
-                }
-            }
-            self.apply(drones, load, w_node);
+            self.accumulate_and_apply(drones, load, w_node, coupled);
         }
         self.finish_step(drones, load);
     }
@@ -436,10 +417,14 @@ impl Cables {
         self.finish_step(drones, load);
     }
 
-    /// Directions, lever arms, violations and the constant parts of the system matrix of a chain,
-    /// at the current iterate.
-    fn linearize(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64) {
+    /// Directions, lever arms, violations and the constant parts of the system matrix of a chain at
+    /// the current iterate, the active set, and the Thomas algorithm on each cable's tridiagonal
+    /// rows for the right-hand side (y) and the unit last row (z). One pass per cable: row s is
+    /// swept as soon as segment s + 1, which couples to it, is linearised. Inactive rows are
+    /// identity rows with a zero right-hand side and no coupling.
+    fn linearize_and_sweep(&mut self, drones: &[RigidBody], load: &RigidBody, alpha_t: f64, w_node: f64, near_m: f64) {
         let km1 = self.k - 1;
+        let seg_len_m = self.seg_len_m;
         let load_inv_i = load.inv_inertia_world;
         let load_inv_m = load.step_inv_mass;
         let sc = &mut self.scratch;
@@ -449,12 +434,14 @@ impl Cables {
             let (r_l, load_point) = load.corrected_offset(load_attach);
             sc.levers[c].r_drone = r_d;
             sc.levers[c].r_load = r_l;
+            let mut sweep = Sweep::default();
             let mut last_ok = false;
-            for (s, seg) in segs.iter_mut().enumerate() {
+            for s in 0..=km1 {
                 let b = if s == km1 { load_point } else { nodes[s] };
+                let seg = &mut segs[s];
                 let d = b - a;
                 let len = d.norm();
-                seg.stretch_m = len - self.seg_len_m;
+                seg.stretch_m = len - seg_len_m;
                 if len > 1e-9 {
                     let dir = d * (1.0 / len);
                     seg.dir = dir;
@@ -466,21 +453,38 @@ impl Cables {
                     seg.base_diag = 0.0;
                 }
                 a = b;
+                if s == km1 {
+                    // The load end: n x (I^-1 (r x n)) serves both the diagonal and the Schur
+                    // coupling.
+                    let rn = r_l.cross(&seg.dir);
+                    let irn = load_inv_i * rn;
+                    sc.levers[c].rn_load = rn;
+                    sc.levers[c].irn_load = irn;
+                    if last_ok {
+                        let wb = load_inv_m + rn.dot(&irn);
+                        seg.base_diag = seg.base_diag + wb + alpha_t;
+                    }
+                }
+                seg.update_active(near_m);
+                if s > 0 {
+                    let (before, after) = segs.split_at_mut(s);
+                    let (prev, seg) = (&mut before[s - 1], &after[0]);
+                    prev.base_off = -w_node * prev.dir.dot(&seg.dir);
+                    sweep.row(
+                        prev,
+                        alpha_t,
+                        if prev.active && seg.active { prev.base_off } else { 0.0 },
+                    );
+                }
             }
-            // The load end: n x (I^-1 (r x n)) serves both the diagonal and the Schur coupling.
+            // The unit right-hand side sits in the last row only.
             let last = &mut segs[km1];
-            let rn = r_l.cross(&last.dir);
-            let irn = load_inv_i * rn;
-            sc.levers[c].rn_load = rn;
-            sc.levers[c].irn_load = irn;
-            if last_ok {
-                let wb = load_inv_m + rn.dot(&irn);
-                last.base_diag = last.base_diag + wb + alpha_t;
-            }
-            for s in 0..km1 {
-                let next_dir = segs[s + 1].dir;
-                let seg = &mut segs[s];
-                seg.base_off = -w_node * seg.dir.dot(&next_dir);
+            last.z = sweep.row(last, alpha_t, 0.0);
+            let (mut y_next, mut z_next) = (last.y, last.z);
+            for seg in segs[..km1].iter_mut().rev() {
+                seg.y -= seg.cprime * y_next;
+                seg.z = -(seg.cprime * z_next);
+                (y_next, z_next) = (seg.y, seg.z);
             }
         }
         if !load.held && self.n > 1 {
@@ -501,16 +505,32 @@ impl Cables {
         load.commit();
     }
 
-    /// Moves bodies and nodes by the multiplier increments of the last solve.
-    fn apply(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, w_node: f64) {
-        let k = self.k;
+    /// Takes each segment's multiplier increment (the cable's own solution less the load's coupling
+    /// through the Schur solution) and moves bodies and nodes by it.
+    fn accumulate_and_apply(&mut self, drones: &mut [RigidBody], load: &mut RigidBody, w_node: f64, coupled: bool) {
+        let (n, k) = (self.n, self.k);
         let km1 = k - 1;
         let mut load_dx = V3::zeros();
         let mut load_dth = V3::zeros();
         let load_inv_i = load.inv_inertia_world;
         let load_inv_m = load.step_inv_mass;
-        let cables = self.segs.chunks_exact(k).zip(drones.iter_mut());
+        let cables = self.segs.chunks_exact_mut(k).zip(drones.iter_mut());
         for (c, (segs, drone)) in cables.enumerate() {
+            let sigma: f64 = if coupled {
+                let row = &self.scratch.s_mat[c * n..(c + 1) * n];
+                row.iter().zip(&self.scratch.x).map(|(s, x)| s * x).sum()
+            } else {
+                0.0
+            };
+            let nodes = &mut self.p_pos[c * km1..(c + 1) * km1];
+            let mut prev: Option<&Segment> = None;
+            for (s, seg) in segs.iter_mut().enumerate() {
+                seg.accumulate(if seg.active { seg.y - seg.z * sigma } else { 0.0 });
+                if let Some(sa) = prev {
+                    nodes[s - 1] += (sa.dir * sa.dlambda - seg.dir * seg.dlambda) * w_node;
+                }
+                prev = Some(seg);
+            }
             let dl0 = segs[0].dlambda;
             if dl0 != 0.0 && !drone.held {
                 let g = -segs[0].dir;
@@ -524,11 +544,6 @@ impl Cables {
                 let g = segs[km1].dir;
                 load_dx += g * (load_inv_m * dll);
                 load_dth += load_inv_i * self.scratch.levers[c].r_load.cross(&g) * dll;
-            }
-            let nodes = &mut self.p_pos[c * km1..(c + 1) * km1];
-            for (node, pair) in nodes.iter_mut().zip(segs.windows(2)) {
-                let (sa, sb) = (&pair[0], &pair[1]);
-                *node += (sa.dir * sa.dlambda - sb.dir * sb.dlambda) * w_node;
             }
         }
         if !is_zero(&load_dx) || !is_zero(&load_dth) {
