@@ -21,9 +21,9 @@ pub(crate) struct Segment {
     /// Accumulated multiplier of the step (<= 0: tension only) and its last increment.
     pub(crate) lambda: f64,
     dlambda: f64,
-    /// Diagonal of `J W J^T + alpha/dt^2` and the coupling to the next segment (shared node).
+    /// Diagonal of `J W J^T + alpha/dt^2` (the coupling to the next segment, through their
+    /// shared node, is taken as the sweep reaches it).
     base_diag: f64,
-    base_off: f64,
     // Thomas sweep: modified super-diagonal, solutions for the right-hand side and the unit last row.
     cprime: f64,
     y: f64,
@@ -42,7 +42,6 @@ impl Default for Segment {
             lambda: 0.0,
             dlambda: 0.0,
             base_diag: 0.0,
-            base_off: 0.0,
             cprime: 0.0,
             y: 0.0,
             z: 0.0,
@@ -469,12 +468,12 @@ impl Cables {
                 if s > 0 {
                     let (before, after) = segs.split_at_mut(s);
                     let (prev, seg) = (&mut before[s - 1], &after[0]);
-                    prev.base_off = -w_node * prev.dir.dot(&seg.dir);
-                    sweep.row(
-                        prev,
-                        alpha_t,
-                        if prev.active && seg.active { prev.base_off } else { 0.0 },
-                    );
+                    let off = if prev.active && seg.active {
+                        -w_node * prev.dir.dot(&seg.dir)
+                    } else {
+                        0.0
+                    };
+                    sweep.row(prev, alpha_t, off);
                 }
             }
             // The unit right-hand side sits in the last row only.
