@@ -592,12 +592,7 @@ impl WorldConfig {
         let end_mass = super::cable::Cables::end_mass_kg(&self.cable);
         let g = self.gravity_m_s2;
         let contact = |mass_kg: f64, inertia: [f64; 3], points: &[V3]| {
-            super::ground::Contact::new(&self.ground, mass_kg, 4, g).step_limit_s(
-                mass_kg,
-                &V3::from(inertia),
-                points,
-                g,
-            )
+            super::ground::Contact::new(&self.ground, mass_kg, 4, g).step_limit_s(&V3::from(inertia), points)
         };
         let feet = self.drone.feet_frd_m.map(V3::from);
         let load_mass = self.load.mass_kg + self.drones as f64 * end_mass;

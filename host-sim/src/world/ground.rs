@@ -20,6 +20,9 @@ pub struct Contact {
     slip_eps_m_s: f64,
     /// Farthest contact point from the centre of mass (see [`Contact::reaching`]), m.
     reach_m: f64,
+    /// The body's mass and each carrying point's share of its weight at rest.
+    mass_kg: f64,
+    rest_normal_n: f64,
 }
 
 impl Contact {
@@ -33,6 +36,8 @@ impl Contact {
             friction: cfg.friction,
             slip_eps_m_s: 0.05,
             reach_m: f64::INFINITY,
+            mass_kg,
+            rest_normal_n: share * gravity_m_s2,
         }
     }
 
@@ -42,21 +47,21 @@ impl Contact {
         self
     }
 
-    /// The longest step at which a body of `mass_kg` and principal `inertia_kg_m2` resting level on
-    /// its lowest `points_frd` stays well inside the stability limit of the world's explicit
+    /// The longest step at which the body, with principal `inertia_kg_m2`, resting level on its
+    /// lowest `points_frd` stays well inside the stability limit of the world's explicit
     /// (symplectic Euler) step: [`STEP_MARGIN`] of the largest step whose amplification matrix, for
     /// the contact linearised at rest (normal springs and dampers, friction in its viscous regime),
     /// has no eigenvalue outside the unit circle. Coupled modes (a foot's spring pitches the body as
     /// well as lifting it) are what bound it, so it takes the whole 6-DOF system rather than a
     /// per-point frequency.
-    pub fn step_limit_s(&self, mass_kg: f64, inertia_kg_m2: &V3, points_frd: &[V3], gravity_m_s2: f64) -> f64 {
+    pub fn step_limit_s(&self, inertia_kg_m2: &V3, points_frd: &[V3]) -> f64 {
         let lowest = points_frd.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
         let resting = || points_frd.iter().filter(move |p| p.z >= lowest - 1e-9);
         if resting().next().is_none() {
             return f64::INFINITY;
         }
-        let normal_n = mass_kg * gravity_m_s2 / resting().count() as f64;
-        let friction_n_s_m = self.friction * normal_n / self.slip_eps_m_s;
+        let mass_kg = self.mass_kg;
+        let friction_n_s_m = self.friction * self.rest_normal_n / self.slip_eps_m_s;
         let mut stiffness = SMatrix::<f64, 6, 6>::zeros();
         let mut damping = SMatrix::<f64, 6, 6>::zeros();
         // Generalised direction of a force along `dir` at `r`: (dir, r x dir).
@@ -163,7 +168,7 @@ mod tests {
         let (mass, g) = (2.0, 9.81);
         let cfg = ground(0.0);
         let contact = Contact::new(&cfg, mass, 1, g);
-        let limit = contact.step_limit_s(mass, &V3::new(0.02, 0.02, 0.04), &[V3::zeros()], g) / STEP_MARGIN;
+        let limit = contact.step_limit_s(&V3::new(0.02, 0.02, 0.04), &[V3::zeros()]) / STEP_MARGIN;
         // Symplectic Euler on x'' + 2 z w x' + w^2 x = 0 is stable for w h < 2 (sqrt(1 + z^2) - z).
         let (w, z) = ((g / cfg.compression_m).sqrt(), cfg.damping_ratio);
         let want = 2.0 * ((1.0 + z * z).sqrt() - z) / w;
@@ -197,12 +202,7 @@ mod tests {
     fn a_drone_rests_still_at_the_step_limit_and_chatters_well_beyond_it() {
         let p = crate::world::drone::DroneParams::x500();
         let feet = p.feet_frd_m.map(V3::from);
-        let limit = Contact::new(&ground(0.6), p.mass_kg, 4, 9.81).step_limit_s(
-            p.mass_kg,
-            &V3::from(p.inertia_kg_m2),
-            &feet,
-            9.81,
-        );
+        let limit = Contact::new(&ground(0.6), p.mass_kg, 4, 9.81).step_limit_s(&V3::from(p.inertia_kg_m2), &feet);
         assert!(resting_speed(limit) < 1e-9, "at {limit} s: {}", resting_speed(limit));
         let beyond = 1.6 * limit / STEP_MARGIN;
         assert!(resting_speed(beyond) > 1e-3, "at {beyond} s: {}", resting_speed(beyond));
