@@ -100,7 +100,7 @@ impl Daemon {
             self.last = Some((now, cpu_s));
         }
         // One read of the status file for both figures.
-        if let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) {
+        if let Some(status) = proc_status(&pid.to_string()) {
             if let Some(kb) = parse_status_kb(&status, "VmRSS:") {
                 self.max_rss_kb = self.max_rss_kb.max(kb);
             }
@@ -184,10 +184,14 @@ fn clock_ticks_per_s() -> f64 {
     }
 }
 
-/// A kB field of /proc/`process`/status (`process` a pid, or "self").
+/// The text of /proc/`process`/status (`process` a pid, or "self").
+fn proc_status(process: &str) -> Option<String> {
+    std::fs::read_to_string(format!("/proc/{process}/status")).ok()
+}
+
+/// A kB field of /proc/`process`/status.
 pub(crate) fn proc_status_kb(process: &str, key: &str) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{process}/status")).ok()?;
-    parse_status_kb(&status, key)
+    parse_status_kb(&proc_status(process)?, key)
 }
 
 fn parse_status_kb(status: &str, key: &str) -> Option<u64> {

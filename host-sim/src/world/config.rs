@@ -10,8 +10,10 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::body::V3;
+use super::cable::Cables;
 use super::controller::ControllerParams;
 use super::drone::DroneParams;
+use super::ground::Contact;
 use super::load::LoadParams;
 
 /// Why a scenario or world file could not be used.
@@ -589,20 +591,46 @@ impl WorldConfig {
     /// [`super::ground::Contact::step_limit_s`]). The cables need no limit: their constraints and
     /// elasticity are solved implicitly, and chain nodes' drag is semi-implicit.
     pub fn step_limit_s(&self) -> f64 {
-        let end_mass = super::cable::Cables::end_mass_kg(&self.cable);
-        let g = self.gravity_m_s2;
-        let contact = |mass_kg: f64, inertia: [f64; 3], points: &[V3]| {
-            super::ground::Contact::new(&self.ground, mass_kg, 4, g).step_limit_s(&V3::from(inertia), points)
-        };
-        let feet = self.drone.feet_frd_m.map(V3::from);
-        let load_mass = self.load.mass_kg + self.drones as f64 * end_mass;
         let mut limit = 1.0 / self.controller.rate_loop_hz;
         if self.ground.enabled {
-            limit = limit
-                .min(contact(self.drone.mass_kg + end_mass, self.drone.inertia_kg_m2, &feet))
-                .min(contact(load_mass, self.load.inertia_kg_m2, &self.load.corners_frd()));
+            let feet = self.drone.feet_frd_m.map(V3::from);
+            let drone = self
+                .drone_contact()
+                .step_limit_s(&V3::from(self.drone.inertia_kg_m2), &feet);
+            let load = self
+                .load_contact()
+                .step_limit_s(&V3::from(self.load.inertia_kg_m2), &self.load.corners_frd());
+            limit = limit.min(drone).min(load);
         }
         limit
+    }
+
+    /// A drone's mass as the world moves it: the airframe and its cable's lumped end.
+    pub fn drone_body_mass_kg(&self) -> f64 {
+        self.drone.mass_kg + Cables::end_mass_kg(&self.cable)
+    }
+
+    /// The load's mass as the world moves it: the load and every cable's lumped end.
+    pub fn load_body_mass_kg(&self) -> f64 {
+        self.load.mass_kg + self.drones as f64 * Cables::end_mass_kg(&self.cable)
+    }
+
+    /// Ground contact of a drone on its four feet.
+    pub(crate) fn drone_contact(&self) -> Contact {
+        let feet = self.drone.feet_frd_m.map(V3::from);
+        Contact::new(&self.ground, self.drone_body_mass_kg(), feet.len(), self.gravity_m_s2).reaching(&feet)
+    }
+
+    /// Ground contact of the load on the four corners of its bottom face.
+    pub(crate) fn load_contact(&self) -> Contact {
+        let corners = self.load.corners_frd();
+        Contact::new(
+            &self.ground,
+            self.load_body_mass_kg(),
+            corners.len() / 2,
+            self.gravity_m_s2,
+        )
+        .reaching(&corners)
     }
 
     /// Checks values that code (not a file) may have set badly.

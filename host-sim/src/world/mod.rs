@@ -127,13 +127,12 @@ impl World {
         cfg.check()?;
         let n = cfg.drones;
         let dt = cfg.dt_s;
-        let end_mass = Cables::end_mass_kg(&cfg.cable);
         let d = &cfg.drone;
         let feet = d.feet_frd_m.map(V3::from);
         let load_corners = cfg.load.corners_frd();
-        let mut drone_body = RigidBody::new(d.mass_kg + end_mass, V3::from(d.inertia_kg_m2));
+        let mut drone_body = RigidBody::new(cfg.drone_body_mass_kg(), V3::from(d.inertia_kg_m2));
         drone_body.levered = cfg.drone_attach_frd_m != [0.0; 3];
-        let mut load = RigidBody::new(cfg.load.mass_kg + n as f64 * end_mass, V3::from(cfg.load.inertia_kg_m2));
+        let mut load = RigidBody::new(cfg.load_body_mass_kg(), V3::from(cfg.load.inertia_kg_m2));
         let load_attach = (0..n).map(|i| cfg.load.attachment_frd(i, n)).collect();
         let cables = Cables::new(&cfg.cable, n, V3::from(cfg.drone_attach_frd_m), load_attach);
         let unit = DroneUnit {
@@ -142,10 +141,10 @@ impl World {
             setpoint: TrajectorySetpoint::default(),
             armed: false,
             landed: true,
-            contact: Contact::new(&cfg.ground, drone_body.mass_kg, 4, cfg.gravity_m_s2).reaching(&feet),
+            contact: cfg.drone_contact(),
         };
         load.refresh_frames();
-        let load_contact = Contact::new(&cfg.ground, load.mass_kg, 4, cfg.gravity_m_s2).reaching(&load_corners);
+        let load_contact = cfg.load_contact();
         let mut world = Self {
             dt_us: (dt * 1e6).round() as u64,
             steps: 0,
