@@ -1,5 +1,6 @@
 //! hil: closes the loop between the firmware core, the emulated autopilots and logs.
 
+pub mod bridge;
 pub mod demo;
 pub mod diagnose;
 pub mod fly;
@@ -7,3 +8,4 @@ pub mod plot;
 /// The field-log readers (their own crate, for the fuzz targets).
 pub use slung_logs as logs;
 pub mod replay;
+pub mod sitl;

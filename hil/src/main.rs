@@ -15,6 +15,12 @@ struct Cli {
     command: Command,
 }
 
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq)]
+enum AutopilotArg {
+    Emulated,
+    Px4Sitl,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// The 3-drone mission against emulated Pixhawks over pseudo-terminals.
@@ -23,6 +29,17 @@ enum Command {
         drones: u8,
         #[arg(long, value_name = "DIR", default_value = "demo-out")]
         out: PathBuf,
+        /// What flies the drones: host-sim's emulated Pixhawks, or real PX4 v1.15.4 SITL processes
+        /// with the world as their simulator.
+        #[arg(long, value_enum, default_value_t = AutopilotArg::Emulated)]
+        autopilot: AutopilotArg,
+        /// With px4-sitl: a PX4 SITL runtime (bin/px4 and etc/); default: the prebuilt one in
+        /// ../shared/px4.
+        #[arg(long, value_name = "DIR")]
+        px4: Option<PathBuf>,
+        /// With px4-sitl: simulated seconds per wall second at most (PX4 runs in lockstep).
+        #[arg(long, value_name = "X", default_value_t = 1.0)]
+        speed_factor: f64,
         /// Inject a fault: KIND:DRONE@PHASE+DELAYs[:DURATIONs], e.g. cut-link:1@mission+3s:2s.
         #[arg(long, hide = true, value_name = "FAULT")]
         fault: Vec<slung_hil::demo::fault::Fault>,
@@ -105,10 +122,25 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         dir: Option<PathBuf>,
     },
-    /// Bridge a real Pixhawk to the firmware core.
+    /// Our world drives a real Pixhawk in PX4's HITL mode (SYS_HITL = 1) over its USB.
     Bridge {
-        #[arg(long, value_name = "URL")]
-        link: String,
+        /// The Pixhawk's USB serial device, e.g. /dev/ttyACM0.
+        #[arg(long, value_name = "DEV")]
+        serial: PathBuf,
+        #[arg(long, default_value_t = 921_600)]
+        baud: u32,
+        /// Which of the world's drones the Pixhawk flies.
+        #[arg(long, default_value_t = 1)]
+        drone: u8,
+        /// The world (a scenario file); default: one X500 with a 0.2 kg load.
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<PathBuf>,
+        /// Where the Pixhawk's telemetry goes (QGroundControl), whole MAVLink frames both ways.
+        #[arg(long, value_name = "udpout:IP:PORT", default_value = "udpout:127.0.0.1:14550")]
+        forward: String,
+        /// Stop after this many simulated seconds (default: run until Ctrl-C).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
     },
     /// Sim-to-real gap diagnosis on real flight logs.
     Diagnose {
@@ -235,6 +267,51 @@ fn json_in_dir(
     }
 }
 
+/// `slung-hil bridge`: runs until Ctrl-C (or `--duration`), one JSON status line a second.
+fn bridge(
+    serial: PathBuf,
+    baud: u32,
+    drone: u8,
+    scenario: Option<PathBuf>,
+    forward: &str,
+    duration_s: Option<f64>,
+) -> ExitCode {
+    let forward = match slung_hil::bridge::parse_forward(forward) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("slung-hil bridge: {e:#}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(signal, std::sync::Arc::clone(&stop));
+    }
+    let opts = slung_hil::bridge::BridgeOptions {
+        serial,
+        baud,
+        drone,
+        scenario,
+        forward: Some(forward),
+        duration_s,
+    };
+    eprintln!(
+        "slung-hil bridge: driving the Pixhawk on {} (drone {drone}), its telemetry to {forward}",
+        opts.serial.display()
+    );
+    let stopped = || stop.load(std::sync::atomic::Ordering::Relaxed);
+    let result = slung_hil::bridge::run(&opts, &stopped, |s| {
+        println!("{}", serde_json::to_string(s).expect("a status serializes"));
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("slung-hil bridge: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 /// A reader that closed the pipe (`| head`) is not an error.
 fn broken_pipe(e: &anyhow::Error) -> bool {
     e.downcast_ref::<std::io::Error>()
@@ -243,7 +320,7 @@ fn broken_pipe(e: &anyhow::Error) -> bool {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let (name, issue) = match cli.command {
+    match cli.command {
         Command::Replay {
             log,
             json,
@@ -255,18 +332,21 @@ fn main() -> ExitCode {
                 csv: csv.as_deref(),
                 plots: plots.as_deref(),
             };
-            return match replay(&log, json, exports, realtime) {
+            match replay(&log, json, exports, realtime) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) if broken_pipe(&e) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("slung-hil replay: {e}");
                     ExitCode::FAILURE
                 }
-            };
+            }
         }
         Command::Demo {
             drones,
             out,
+            autopilot,
+            px4,
+            speed_factor,
             fault,
             tension_rate,
             laps,
@@ -274,6 +354,20 @@ fn main() -> ExitCode {
             timeout,
         } => {
             let mut opts = slung_hil::demo::DemoOptions::new(drones, out);
+            if px4.is_some() && autopilot != AutopilotArg::Px4Sitl {
+                eprintln!("slung-hil demo: --px4 goes with --autopilot px4-sitl");
+                return ExitCode::FAILURE;
+            }
+            if !(speed_factor.is_finite() && (0.1..=20.0).contains(&speed_factor)) {
+                eprintln!("slung-hil demo: --speed-factor {speed_factor}: must be between 0.1 and 20");
+                return ExitCode::FAILURE;
+            }
+            if autopilot == AutopilotArg::Px4Sitl {
+                opts.autopilot = slung_hil::demo::AutopilotKind::Px4Sitl(slung_hil::demo::px4::Px4Options {
+                    dir: px4,
+                    speed: speed_factor,
+                });
+            }
             opts.faults = fault;
             opts.timeout_s = timeout;
             if let Some(rate) = tension_rate {
@@ -285,16 +379,16 @@ fn main() -> ExitCode {
             if let Some(speed) = speed {
                 opts.plan.circle_speed_m_s = speed;
             }
-            return match slung_hil::demo::run(&opts) {
+            match slung_hil::demo::run(&opts) {
                 Ok(true) => ExitCode::SUCCESS,
                 Ok(false) => ExitCode::FAILURE,
                 Err(e) => {
                     eprintln!("slung-hil demo: {e:#}");
                     ExitCode::FAILURE
                 }
-            };
+            }
         }
-        Command::Daemon { config } => return daemon(&config),
+        Command::Daemon { config } => daemon(&config),
         Command::BenchRead { files, repeat } => {
             use std::io::Write;
             for file in &files {
@@ -310,28 +404,24 @@ fn main() -> ExitCode {
                     }
                 }
             }
-            return ExitCode::SUCCESS;
+            ExitCode::SUCCESS
         }
-        Command::BenchDiagnose { log_s, dir } => {
-            return json_in_dir("bench-diagnose", dir, |dir| {
-                Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(dir, log_s)?)?)
-            });
-        }
+        Command::BenchDiagnose { log_s, dir } => json_in_dir("bench-diagnose", dir, |dir| {
+            Ok(serde_json::to_string(&slung_hil::diagnose::bench::run(dir, log_s)?)?)
+        }),
         Command::SweepDiagnose {
             effects,
             expect,
             seeds,
             first_seed,
             dir,
-        } => {
-            return json_in_dir("sweep-diagnose", dir, |dir| {
-                let effects = effects.replace(';', "\n");
-                let sweep = slung_hil::diagnose::trial::sweep(dir, &effects, &expect, first_seed, seeds, |run| {
-                    eprintln!("seed {}: selected [{}]", run.seed, run.selected.join(", "));
-                })?;
-                Ok(serde_json::to_string(&sweep)?)
-            });
-        }
+        } => json_in_dir("sweep-diagnose", dir, |dir| {
+            let effects = effects.replace(';', "\n");
+            let sweep = slung_hil::diagnose::trial::sweep(dir, &effects, &expect, first_seed, seeds, |run| {
+                eprintln!("seed {}: selected [{}]", run.seed, run.selected.join(", "));
+            })?;
+            Ok(serde_json::to_string(&sweep)?)
+        }),
         Command::Fly {
             scenario,
             out,
@@ -344,7 +434,7 @@ fn main() -> ExitCode {
                 seed,
                 with_truth,
             };
-            return match slung_hil::fly::fly(&opts) {
+            match slung_hil::fly::fly(&opts) {
                 Ok(summary) => {
                     println!(
                         "{}",
@@ -360,9 +450,16 @@ fn main() -> ExitCode {
                     eprintln!("slung-hil fly: {e:#}");
                     ExitCode::FAILURE
                 }
-            };
+            }
         }
-        Command::Bridge { .. } => ("bridge", 7),
+        Command::Bridge {
+            serial,
+            baud,
+            drone,
+            scenario,
+            forward,
+            duration,
+        } => bridge(serial, baud, drone, scenario, &forward, duration),
         Command::Diagnose {
             train,
             holdout,
@@ -375,15 +472,13 @@ fn main() -> ExitCode {
                 holdout,
                 reference_sim,
             };
-            return match slung_hil::diagnose::cli::run(&inputs, json.as_deref(), report.as_deref()) {
+            match slung_hil::diagnose::cli::run(&inputs, json.as_deref(), report.as_deref()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("slung-hil diagnose: {e:#}");
                     ExitCode::FAILURE
                 }
-            };
+            }
         }
-    };
-    eprintln!("slung-hil {name}: not built yet (issue {issue})");
-    ExitCode::FAILURE
+    }
 }

@@ -5,4 +5,5 @@
 //! [`world::World`].
 pub mod px4;
 pub mod serve;
+pub mod sitl;
 pub mod world;

@@ -35,7 +35,27 @@ pub struct DaemonConfig {
     pub logging: LoggingConfig,
     #[serde(default)]
     pub shutdown: ShutdownConfig,
+    #[serde(default)]
+    pub clock: ClockConfig,
 }
+
+/// `[clock]`: how fast the daemon's clock runs against the system's monotonic clock. On a drone it
+/// is 1; a simulator that runs real PX4 in lockstep N times faster than real time gives its
+/// daemons N, so the phases, the trajectory and the timeouts keep PX4's time.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClockConfig {
+    pub rate: f64,
+}
+
+impl Default for ClockConfig {
+    fn default() -> Self {
+        Self { rate: 1.0 }
+    }
+}
+
+/// The clock rates `[clock] rate` accepts.
+pub const CLOCK_RATES: std::ops::RangeInclusive<f64> = 0.1..=20.0;
 
 /// `[autopilot]`: the MAVLink link to the Pixhawk (system id = `core.drone_id`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -432,6 +452,9 @@ impl DaemonConfig {
         }
         if !e.marker_height_m.is_finite() {
             return fail("estimator.marker_height_m", "must be finite");
+        }
+        if !(self.clock.rate.is_finite() && CLOCK_RATES.contains(&self.clock.rate)) {
+            return fail("clock.rate", "must be between 0.1 and 20 (1 on a drone)");
         }
         if self.log.dir.as_os_str().is_empty() {
             return fail("log.dir", "must not be empty");

@@ -67,9 +67,13 @@ fn init_tracing(logging: &LoggingConfig) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The daemon's monotonic clock, in microseconds since start (never 0).
+/// The daemon's monotonic clock, in microseconds since start (never 0), running `rate` times as
+/// fast as the system's (`[clock] rate`).
 #[derive(Clone, Copy)]
-struct Clock(Instant);
+struct Clock {
+    start: Instant,
+    rate: f64,
+}
 
 impl Clock {
     fn now_us(&self) -> u64 {
@@ -77,11 +81,21 @@ impl Clock {
     }
 
     fn us_at(&self, t: Instant) -> u64 {
-        t.saturating_duration_since(self.0).as_micros() as u64 + 1
+        let since = t.saturating_duration_since(self.start);
+        if self.rate == 1.0 {
+            since.as_micros() as u64 + 1
+        } else {
+            (since.as_secs_f64() * self.rate * 1e6) as u64 + 1
+        }
     }
 
     fn instant_at(&self, t_us: u64) -> Instant {
-        self.0 + Duration::from_micros(t_us.saturating_sub(1))
+        let us = t_us.saturating_sub(1);
+        if self.rate == 1.0 {
+            self.start + Duration::from_micros(us)
+        } else {
+            self.start + Duration::from_secs_f64(us as f64 * 1e-6 / self.rate)
+        }
     }
 }
 
@@ -108,11 +122,15 @@ struct Links {
 
 impl Daemon {
     fn start(config: DaemonConfig, config_toml: &str) -> anyhow::Result<Self> {
+        let clock = Clock {
+            start: Instant::now(),
+            rate: config.clock.rate,
+        };
         Ok(Self {
             me: config.core.drone_id.to_string(),
             config,
             config_toml: config_toml.to_string(),
-            clock: Clock(Instant::now()),
+            clock,
         })
     }
 

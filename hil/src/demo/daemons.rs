@@ -161,7 +161,7 @@ impl Drop for Daemon {
 }
 
 /// utime + stime of a process, seconds.
-fn proc_cpu_s(pid: u32) -> Option<f64> {
+pub(crate) fn proc_cpu_s(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     parse_stat_cpu_ticks(&stat).map(|ticks| ticks as f64 / clock_ticks_per_s())
 }

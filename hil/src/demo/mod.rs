@@ -17,6 +17,7 @@ pub mod fault;
 pub mod gcs;
 pub mod plots;
 pub mod progress;
+pub mod px4;
 pub mod record;
 pub mod report;
 pub mod setup;
@@ -39,7 +40,7 @@ use daemons::Daemon;
 use fault::{Fault, FaultKind};
 use gcs::{DroneView, Operator};
 use record::Recorder;
-use setup::{Endpoints, Plan};
+use setup::{AutopilotLink, Endpoints, Plan};
 
 /// What `slung-hil demo` was asked for.
 #[derive(Debug, Clone)]
@@ -52,6 +53,34 @@ pub struct DemoOptions {
     pub timeout_s: f64,
     /// Show the live progress view (indicatif hides it anyway when stderr is not a terminal).
     pub progress: bool,
+    /// The emulated Pixhawks, or real PX4 SITL flying the world.
+    pub autopilot: AutopilotKind,
+}
+
+/// What flies the drones.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AutopilotKind {
+    /// host-sim's emulated Pixhawks, on pseudo-terminals.
+    Emulated,
+    /// PX4 v1.15.4 SITL processes, the world as their simulator.
+    Px4Sitl(px4::Px4Options),
+}
+
+impl AutopilotKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Emulated => "emulated",
+            Self::Px4Sitl(_) => "px4-sitl",
+        }
+    }
+
+    /// Simulated seconds per wall second the flight is paced at.
+    pub fn speed(&self) -> f64 {
+        match self {
+            Self::Emulated => 1.0,
+            Self::Px4Sitl(o) => o.speed,
+        }
+    }
 }
 
 impl DemoOptions {
@@ -62,6 +91,7 @@ impl DemoOptions {
             faults: Vec::new(),
             timeout_s: 240.0,
             progress: true,
+            autopilot: AutopilotKind::Emulated,
         }
     }
 }
@@ -86,6 +116,39 @@ pub struct Flight {
     pub usage: Vec<daemons::Usage>,
     pub daemon_exits: Vec<Option<i32>>,
     pub logs: Vec<PathBuf>,
+    pub autopilot: &'static str,
+    /// How real PX4 ran, with `--autopilot px4-sitl`.
+    pub px4: Option<px4::Px4Summary>,
+}
+
+/// What flies the world: the emulated autopilots, or PX4 SITL.
+enum Simulator {
+    Emulated(RealtimeSim),
+    Px4(px4::Px4Run),
+}
+
+impl Simulator {
+    fn truth(&self) -> &std::sync::mpsc::Receiver<slung_host_sim::px4::Truth> {
+        match self {
+            Self::Emulated(sim) => sim.truth(),
+            Self::Px4(run) => run.sim().truth(),
+        }
+    }
+
+    /// Queues a fault (the emulator's; [`run`] refuses faults with PX4).
+    fn request(&self, r: SimRequest) {
+        if let Self::Emulated(sim) = self {
+            sim.request(r);
+        }
+    }
+
+    /// Why the flight cannot go on, if the simulator stopped.
+    fn failure(&mut self) -> Option<String> {
+        match self {
+            Self::Emulated(_) => None,
+            Self::Px4(run) => run.failure(),
+        }
+    }
 }
 
 /// Interval of the main loop.
@@ -140,22 +203,41 @@ pub fn run(opts: &DemoOptions) -> anyhow::Result<bool> {
 fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
     let plan = &opts.plan;
     let n = plan.drones;
+    if !opts.faults.is_empty() && opts.autopilot != AutopilotKind::Emulated {
+        anyhow::bail!("--fault needs the emulated autopilots (--autopilot emulated)");
+    }
     let world = World::new(plan.world()?).context("building the demo world")?;
     let endpoints = Endpoints::allocate(n)?;
 
-    let mut links: Vec<Box<dyn Link>> = Vec::new();
+    let mut ptys: Vec<Box<dyn Link>> = Vec::new();
     let mut configs = Vec::new();
+    let mut origins = Vec::new();
     for i in 1..=n {
-        let link = PtyLink::open().with_context(|| format!("pseudo-terminal for vehicle {i}"))?;
-        let text = setup::daemon_toml(plan, &world, i, link.slave_path(), &endpoints, log_dir);
+        let link = match &opts.autopilot {
+            AutopilotKind::Emulated => {
+                let pty = PtyLink::open().with_context(|| format!("pseudo-terminal for vehicle {i}"))?;
+                let link = AutopilotLink::pty(pty.slave_path());
+                ptys.push(Box::new(pty));
+                link
+            }
+            AutopilotKind::Px4Sitl(px4_opts) => px4::autopilot_link(px4_opts, &world, i),
+        };
+        let text = setup::daemon_toml(plan, &world, i, &link, &endpoints, log_dir);
+        origins.push(link.local_origin_ned_m);
         let path = opts.out.join(format!("daemon{i}.toml"));
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
         configs.push(path);
-        links.push(Box::new(link));
     }
-    let fleet = Fleet::new(world, links)?;
     let camera = CameraFeed::to(endpoints.camera_destinations()).context("opening the camera feed socket")?;
-    let sim = RealtimeSim::spawn(fleet, Some(camera), TICK)?;
+    let mut sim = match &opts.autopilot {
+        AutopilotKind::Emulated => {
+            Simulator::Emulated(RealtimeSim::spawn(Fleet::new(world, ptys)?, Some(camera), TICK)?)
+        }
+        AutopilotKind::Px4Sitl(px4_opts) => {
+            eprintln!("slung-hil demo: starting {n} PX4 SITL instances (they take about 30 s to be ready to arm)");
+            Simulator::Px4(px4::Px4Run::start(px4_opts, world, camera, TICK)?)
+        }
+    };
 
     let exe = std::env::current_exe().context("finding this executable to re-run as the daemons")?;
     let mut daemons = Vec::new();
@@ -170,11 +252,17 @@ fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    let result = runtime.block_on(ground_station(opts, &endpoints, &sim, &mut daemons));
+    let result = runtime.block_on(ground_station(opts, &endpoints, &origins, &mut sim, &mut daemons));
     for d in daemons.iter_mut() {
         d.stop(Duration::from_secs(5));
     }
-    drop(sim);
+    let px4 = match sim {
+        Simulator::Emulated(sim) => {
+            drop(sim);
+            None
+        }
+        Simulator::Px4(run) => Some(run.finish(&opts.out)?),
+    };
     let (recorder, faults, duration_s, timed_out) = result?;
     let usage = daemons.iter().map(Daemon::usage).collect();
     let daemon_exits = daemons.iter().map(|d| d.exit.and_then(|s| s.code())).collect();
@@ -195,6 +283,8 @@ fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
         usage,
         daemon_exits,
         logs,
+        autopilot: opts.autopilot.name(),
+        px4,
     })
 }
 
@@ -246,7 +336,8 @@ type GroundResult = (Recorder, Vec<FaultRecord>, f64, bool);
 async fn ground_station(
     opts: &DemoOptions,
     endpoints: &Endpoints,
-    sim: &RealtimeSim,
+    local_origins_ned_m: &[[f64; 3]],
+    sim: &mut Simulator,
     daemons: &mut [Daemon],
 ) -> anyhow::Result<GroundResult> {
     let n = opts.plan.drones;
@@ -255,6 +346,7 @@ async fn ground_station(
         .context("opening the ground station's Zenoh session")?;
     let mut subs = subscribe(&bus).await?;
     let mut rec = Recorder::new(n);
+    rec.local_origins_ned_m = local_origins_ned_m.to_vec();
     let mut operator = Operator::new();
     let mut faults: Vec<FaultRecord> = opts
         .faults
@@ -267,6 +359,7 @@ async fn ground_station(
         .collect();
     let mut view = progress::Progress::new(n, opts.progress);
     let start = Instant::now();
+    let rate = opts.autopilot.speed();
     let mut interval = tokio::time::interval(TICK);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut next_sample_s = 0.0;
@@ -276,9 +369,20 @@ async fn ground_station(
     let mut timed_out = false;
     loop {
         interval.tick().await;
-        let t_s = start.elapsed().as_secs_f64();
+        // The flight's time, which the daemons' clocks and the autopilots' keep too.
+        let t_s = start.elapsed().as_secs_f64() * rate;
         while let Ok(truth) = sim.truth().try_recv() {
             rec.truth(t_s, truth);
+        }
+        if let Some(why) = sim.failure() {
+            view.finish();
+            bus.close().await?;
+            anyhow::bail!("the flight stopped at {t_s:.1} s: {why}");
+        }
+        if interrupted() {
+            eprintln!("slung-hil demo: interrupted; stopping the daemons and autopilots");
+            timed_out = true;
+            break;
         }
         drain(&mut subs, &mut rec, t_s);
         if t_s >= next_mocap_s {
@@ -330,7 +434,7 @@ async fn ground_station(
         }
     }
     view.finish();
-    let duration_s = start.elapsed().as_secs_f64();
+    let duration_s = start.elapsed().as_secs_f64() * rate;
     bus.close().await?;
     Ok((rec, faults, duration_s, timed_out))
 }
@@ -364,7 +468,21 @@ fn finished(rec: &Recorder, operator: &Operator, daemons: &mut [Daemon]) -> bool
     any_running
 }
 
-fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &RealtimeSim, daemons: &mut [Daemon]) {
+/// Ctrl-C or SIGTERM arrived: the flight ends, and everything it started is stopped.
+fn interrupted() -> bool {
+    static FLAG: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> = std::sync::OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            // Without the handler a signal ends the demo as before, and PX4 dies with it (pdeathsig).
+            let _ = signal_hook::flag::register(signal, std::sync::Arc::clone(&flag));
+        }
+        flag
+    })
+    .load(std::sync::atomic::Ordering::Relaxed)
+}
+
+fn inject_faults(faults: &mut [FaultRecord], rec: &Recorder, t_s: f64, sim: &Simulator, daemons: &mut [Daemon]) {
     for f in faults.iter_mut() {
         let Some(t_phase) = rec.first_reached(f.fault.after_phase) else {
             continue;

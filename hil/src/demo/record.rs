@@ -85,6 +85,9 @@ pub struct Recorder {
     pub formation: Vec<FormationSample>,
     /// Last PeerStatus arrival per drone.
     pub last_status_s: Vec<Option<f64>>,
+    /// Where each drone's autopilot has its local origin in the shared frame: setpoints are
+    /// published in the autopilot's frame.
+    pub local_origins_ned_m: Vec<[f64; 3]>,
 }
 
 fn v3(a: [f32; 3]) -> [f64; 3] {
@@ -123,6 +126,7 @@ impl Recorder {
             phases: vec![Vec::new(); n],
             setpoints: vec![Vec::new(); n],
             last_status_s: vec![None; n],
+            local_origins_ned_m: vec![[0.0; 3]; n],
             ..Self::default()
         }
     }
@@ -164,9 +168,11 @@ impl Recorder {
         if let Some(i) = self.index(drone)
             && position.iter().all(|v| v.is_finite())
         {
+            let o = self.local_origins_ned_m[i];
+            let p = v3(position);
             self.setpoints[i].push(SetpointSample {
                 t_s,
-                position_ned_m: v3(position),
+                position_ned_m: [p[0] + o[0], p[1] + o[1], p[2] + o[2]],
             });
         }
     }

@@ -65,6 +65,16 @@ pub struct Summary {
     pub daemons: Vec<DaemonSummary>,
     pub ulogs: Vec<String>,
     pub trajectory: TrajectorySummary,
+    /// `emulated` or `px4-sitl`.
+    pub autopilot: &'static str,
+    /// The autopilot link (`mavlink`) and the ground operator (`scripted`).
+    pub link: &'static str,
+    pub operator: &'static str,
+    /// Simulated seconds per wall second (1 against the emulator, which flies in real time).
+    pub speedup: f64,
+    /// With PX4 SITL: its processes, their CPU and logs, and the world's CPU.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub px4: Option<super::px4::Px4Summary>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -191,6 +201,11 @@ pub fn summary(f: &Flight, out: &Path) -> Summary {
             takeoff_height_m: f.plan.takeoff_height_m,
             tension_rate_m_s: f.plan.tension_rate_m_s,
         },
+        autopilot: f.autopilot,
+        link: "mavlink",
+        operator: "scripted",
+        speedup: f.px4.as_ref().map_or(1.0, |p| p.speedup),
+        px4: f.px4.clone(),
     }
 }
 
@@ -281,6 +296,28 @@ pub fn markdown(f: &Flight, s: &Summary, plots: &[String]) -> String {
                 d.exit_code.map_or("signal".to_string(), |c| c.to_string())
             }
         );
+    }
+    if let Some(p) = &s.px4 {
+        let _ = writeln!(
+            md,
+            "\n## PX4 SITL\n\nPX4 v1.15.4 ({}) flew the world through its simulator interface in lockstep: \
+             {:.1} simulated s in {:.1} s ({:.2}x real time); the world took {:.1} % of a core.\n",
+            p.runtime, p.sim_s, p.wall_s, p.speedup, p.world_cpu_percent
+        );
+        let _ = writeln!(
+            md,
+            "| instance | CPU % of a core | flight log | console |\n|---|---|---|---|"
+        );
+        for i in &p.instances {
+            let _ = writeln!(
+                md,
+                "| {} | {:.1} | {} | `{}` |",
+                i.instance,
+                i.cpu_percent,
+                i.ulog.as_deref().map_or("none".to_string(), |l| format!("`{l}`")),
+                i.console
+            );
+        }
     }
     if !plots.is_empty() {
         let _ = writeln!(md, "\n## Plots\n");

@@ -210,14 +210,37 @@ fn toml_f64s(v: &[f64]) -> String {
     format!("[{}]", items.join(", "))
 }
 
+/// How a daemon reaches its autopilot, and where that autopilot's local frame lies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AutopilotLink {
+    /// `[autopilot] connection`.
+    pub connection: String,
+    /// `core.mission.local_origin_ned_m`: the emulator reports the shared frame itself; real
+    /// PX4's EKF puts its origin where the drone stood when it first had a GNSS fix.
+    pub local_origin_ned_m: [f64; 3],
+    /// `[clock] rate`: the autopilot's simulated seconds per wall second.
+    pub clock_rate: f64,
+}
+
+impl AutopilotLink {
+    /// An emulated Pixhawk on a pseudo-terminal.
+    pub fn pty(path: &Path) -> Self {
+        Self {
+            connection: format!("serial:{}:921600", path.display()),
+            local_origin_ned_m: [0.0; 3],
+            clock_rate: 1.0,
+        }
+    }
+}
+
 /// Daemon `drone`'s TOML (interfaces7.md): the core flies the world's formation, the autopilot
-/// is the emulated Pixhawk on `pty_path`, Zenoh stays on loopback, and the load rests where the
-/// built `world` placed it.
+/// is on `autopilot`, Zenoh stays on loopback, and the load rests where the built `world` placed
+/// it.
 pub fn daemon_toml(
     plan: &Plan,
     world: &World,
     drone: u8,
-    pty_path: &Path,
+    autopilot: &AutopilotLink,
     endpoints: &Endpoints,
     log_dir: &Path,
 ) -> String {
@@ -235,18 +258,18 @@ pub fn daemon_toml(
          [core]\ndrone_id = {drone}\ndrones = {n}\n\n\
          [core.formation]\nradius_m = {r:?}\ncable_length_m = {l:?}\nattach_radius_m = {ra:?}\nload_attach_z_m = {az:?}\n\
          drone_attach_z_m = {dz:?}\nload_mass_kg = {mass:?}\ndrone_mass_kg = {drone_mass:?}\n\n\
-         [core.mission]\nlocal_origin_ned_m = [0.0, 0.0, 0.0]\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [{x0:?}, {y0:?}]\n\
+         [core.mission]\nlocal_origin_ned_m = {origin}\nload_rest_z_m = {rest_z:?}\nload_start_ned_m = [{x0:?}, {y0:?}]\n\
          load_start_yaw_rad = {yaw0:?}\ntakeoff_height_m = {th:?}\ntension_rate_m_s = {rate:?}\n\n\
          {trajectory}\n\
          [core.safety]\npeer_lost_land_after_s = {pl:?}\n\n\
-         [autopilot]\nconnection = \"serial:{pty}:921600\"\n\n\
+         [autopilot]\nconnection = {connection:?}\n\n\
          {bus}\n\
          [camera]\nlisten = \"udp:127.0.0.1:{cport}\"\nfx_px = {fx:?}\nfy_px = {fy:?}\ncx_px = {cx:?}\ncy_px = {cy:?}\n\
          width_px = {w:?}\nheight_px = {h:?}\ntilt_deg = {tilt:?}\nposition_frd_m = {cpos}\nmarker_size_m = {ms:?}\n\n\
          [estimator]\nload_inertia_kg_m2 = {inertia}\nmarker_height_m = {marker_h:?}\n\n\
          [log]\ndir = {log:?}\nsync_interval_s = 1.0\n\n\
          [logging]\ntarget = \"stderr\"\nfilter = \"info\"\n\n\
-         [shutdown]\nairborne = \"land\"\ntimeout_s = 30.0\n",
+         [shutdown]\nairborne = \"land\"\ntimeout_s = 30.0\n{clock}",
         n = plan.drones,
         r = world.formation_radius_m as f32,
         l = world.cable.length_m as f32,
@@ -261,7 +284,13 @@ pub fn daemon_toml(
         rate = plan.tension_rate_m_s as f32,
         trajectory = plan.trajectory_toml(),
         pl = plan.peer_lost_land_after_s as f32,
-        pty = pty_path.display(),
+        origin = toml_f64s(&autopilot.local_origin_ned_m),
+        connection = autopilot.connection,
+        clock = if autopilot.clock_rate == 1.0 {
+            String::new()
+        } else {
+            format!("\n[clock]\nrate = {:?}\n", autopilot.clock_rate)
+        },
         bus = bus_toml(&endpoints.daemon_bus(drone)),
         cport = endpoints.camera_ports[i],
         fx = cam.fx_px,
@@ -296,7 +325,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let daemons = (1..=3)
             .map(|d| {
-                let text = daemon_toml(&plan, &world, d, Path::new("/dev/pts/9"), &endpoints, dir.path());
+                let text = daemon_toml(
+                    &plan,
+                    &world,
+                    d,
+                    &AutopilotLink::pty(Path::new("/dev/pts/9")),
+                    &endpoints,
+                    dir.path(),
+                );
                 let path = dir.path().join(format!("daemon{d}.toml"));
                 std::fs::write(&path, text).unwrap();
                 DaemonConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"))

@@ -44,7 +44,7 @@ use slung_proto::ulog::InfoValue;
 
 use crate::demo::gcs::{DroneView, Operator};
 use crate::demo::record::{MISSION_ORDER, Recorder};
-use crate::demo::setup::{Endpoints, Plan, daemon_toml};
+use crate::demo::setup::{AutopilotLink, Endpoints, Plan, daemon_toml};
 use crate::demo::{body_mocap, mocap_odometry};
 use node::Node;
 
@@ -171,7 +171,7 @@ impl Flight {
                     &plan,
                     &nominal_world,
                     d,
-                    Path::new("/dev/null"),
+                    &AutopilotLink::pty(Path::new("/dev/null")),
                     &endpoints,
                     Path::new("."),
                 )

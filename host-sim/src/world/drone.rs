@@ -149,6 +149,16 @@ impl Propulsion {
         }
     }
 
+    /// Drives the motors from per-rotor thrust fractions (0..1), as an external flight stack's
+    /// mixer outputs them (PX4's `actuator_motors`, linear thrust model), for one step.
+    pub fn step_commanded(&mut self, fractions: &[f64; 4]) {
+        let wmax = self.params.max_rotor_speed_rad_s;
+        self.last = None;
+        for (m, u) in self.motors.iter_mut().zip(fractions) {
+            m.step(wmax * u.clamp(0.0, 1.0).sqrt());
+        }
+    }
+
     /// The collective thrust (0..1) the controller last asked the mixer for: PX4's
     /// `vehicle_thrust_setpoint`, before allocation and the motors' lag.
     pub fn thrust_setpoint(&self) -> f64 {

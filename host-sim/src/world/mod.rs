@@ -96,6 +96,9 @@ struct DroneUnit {
     controller: Controller,
     propulsion: Propulsion,
     setpoint: TrajectorySetpoint,
+    /// Per-rotor thrust fractions from an external flight stack (real PX4 through its simulator
+    /// interface); while set, they drive the motors in place of the built-in cascade.
+    actuators: Option<[f64; 4]>,
     armed: bool,
     landed: bool,
     contact: Contact,
@@ -139,6 +142,7 @@ impl World {
             controller: Controller::new(cfg.controller.clone(), dt),
             propulsion: Propulsion::new(d, dt),
             setpoint: TrajectorySetpoint::default(),
+            actuators: None,
             armed: false,
             landed: true,
             contact: cfg.drone_contact(),
@@ -273,7 +277,9 @@ impl World {
         let wind = self.wind.velocity_ned();
 
         for (b, u) in self.drones.iter_mut().zip(self.units.iter_mut()) {
-            if u.armed {
+            if let (true, Some(fractions)) = (u.armed, &u.actuators) {
+                u.propulsion.step_commanded(fractions);
+            } else if u.armed {
                 let input = ControlInput {
                     pos_ned_m: b.pos_ned_m,
                     vel_ned_m_s: b.vel_ned_m_s,
@@ -390,6 +396,13 @@ impl World {
 
     pub fn setpoint(&self, i: usize) -> &TrajectorySetpoint {
         &self.units[i].setpoint
+    }
+
+    /// Hands drone `i`'s motors to an external flight stack: from now on they follow these
+    /// per-rotor thrust fractions (0..1, PX4's rotor order) while armed, and the built-in cascade
+    /// and its setpoint are ignored. `None` gives the motors back to the cascade.
+    pub fn set_actuators(&mut self, i: usize, fractions: Option<[f64; 4]>) {
+        self.units[i].actuators = fractions;
     }
 
     /// Arms (motors follow the controller) or disarms (motors stop, controller reset).

@@ -1,0 +1,518 @@
+//! The world flown by real PX4 autopilots through PX4's MAVLink simulator interface.
+//!
+//! Each step (4 ms, the 250 Hz IMU PX4's SITL expects) the world integrates under the motor
+//! outputs PX4 sent last, then every autopilot gets its drone's sensors stamped with the world's
+//! time, and, in lockstep, the fleet waits for each autopilot's HIL_ACTUATOR_CONTROLS answer:
+//! PX4's clock follows the stamps, so PX4 and the world advance together, as fast as the slowest
+//! autopilot allows, or paced to a speed factor. Before an autopilot's first answer (PX4 still
+//! booting) nothing is waited for. Without lockstep (a Pixhawk in HITL runs on its own clock) the
+//! fleet paces itself to the wall clock and takes whatever answers have come.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::common::MavMessage;
+
+use super::sensors::{HilSensors, Home, SensorNoise};
+use super::transport::{Transport, sitl_port};
+use crate::px4::frame::{Encoder, FrameDecoder, Received};
+use crate::px4::truth::{BodyTruth, DroneTruth, Truth};
+use crate::world::World;
+
+/// One simulator step: PX4 SITL's IMU rate (`IMU_INTEG_RATE` 250 Hz in `px4-rc.simulator`).
+pub const STEP_US: u64 = 4000;
+/// The simulator's own MAVLink identity (PX4 takes HIL messages from any sender).
+const SIM_SYSTEM_ID: u8 = 254;
+const SIM_COMPONENT_ID: u8 = 1;
+/// MAV_MODE_FLAG_SAFETY_ARMED in HIL_ACTUATOR_CONTROLS.mode.
+const MODE_ARMED: u8 = 128;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SitlError {
+    #[error(
+        "{name}: did not connect to the simulator within {seconds:.0} s (PX4 connects to TCP 127.0.0.1:{port}; see its log)"
+    )]
+    NeverConnected { name: String, port: u16, seconds: f64 },
+    #[error("{name}: listening on its simulator port: {source}")]
+    Listen {
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{name}: the simulator link closed: {source}")]
+    Closed {
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{name}: nothing heard on the simulator link for {seconds:.0} s")]
+    Silent { name: String, seconds: f64 },
+    #[error("{name} flies drone {drone}, but the world has {drones}")]
+    NoSuchDrone { name: String, drone: usize, drones: usize },
+}
+
+/// How the fleet keeps time with its autopilots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Wait for every autopilot's answer each step (PX4 SITL); off for HITL.
+    pub lockstep: bool,
+    /// Simulated seconds per wall second at most; `None`: as fast as the autopilots answer.
+    /// Without lockstep the fleet always runs at 1.
+    pub speed: Option<f64>,
+    /// How long one answer is waited for before the step goes on without it.
+    pub answer_timeout: Duration,
+    /// An autopilot silent this long, once it has answered, has failed.
+    pub silence_timeout: Duration,
+    /// How long a booting autopilot may take to send its first answer.
+    pub boot_timeout: Duration,
+}
+
+impl Timing {
+    pub fn lockstep(speed: Option<f64>) -> Self {
+        Self {
+            lockstep: true,
+            speed,
+            answer_timeout: Duration::from_millis(500),
+            silence_timeout: Duration::from_secs(5),
+            boot_timeout: Duration::from_secs(60),
+        }
+    }
+
+    pub fn realtime() -> Self {
+        Self {
+            lockstep: false,
+            speed: Some(1.0),
+            ..Self::lockstep(None)
+        }
+    }
+}
+
+/// Counts for the report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct SitlStats {
+    pub steps: u64,
+    /// Answers that came within the step (lockstep).
+    pub answers: u64,
+    /// Steps that went on without an autopilot's answer.
+    pub answers_missed: u64,
+}
+
+/// Where an autopilot's other traffic (its telemetry, a ground station's commands) goes: whole
+/// MAVLink frames to and from a UDP peer, as jMAVSim's `-qgc` does for a Pixhawk in HITL.
+pub struct Forward {
+    socket: UdpSocket,
+    peer: SocketAddr,
+    splitter: FrameSplitter,
+}
+
+impl Forward {
+    /// Sends to `peer` from an ephemeral port and takes what comes back from anyone.
+    pub fn to(peer: SocketAddr) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(("0.0.0.0", 0))?;
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            peer,
+            splitter: FrameSplitter::default(),
+        })
+    }
+}
+
+/// Cuts a byte stream into whole MAVLink 1 and 2 frames (checksums are the receiver's to check).
+#[derive(Debug, Default)]
+struct FrameSplitter {
+    buf: Vec<u8>,
+}
+
+impl FrameSplitter {
+    fn push(&mut self, bytes: &[u8], mut frame: impl FnMut(&[u8])) {
+        self.buf.extend_from_slice(bytes);
+        let mut start = 0;
+        while start < self.buf.len() {
+            let b = &self.buf[start..];
+            let len = match b[0] {
+                0xFD if b.len() >= 3 => 12 + usize::from(b[1]) + if b[2] & 1 != 0 { 13 } else { 0 },
+                0xFE if b.len() >= 2 => 8 + usize::from(b[1]),
+                0xFD | 0xFE => break,
+                _ => {
+                    start += 1;
+                    continue;
+                }
+            };
+            if b.len() < len {
+                break;
+            }
+            frame(&b[..len]);
+            start += len;
+        }
+        self.buf.drain(..start);
+    }
+}
+
+/// One autopilot on the other end of a simulator link.
+pub struct Autopilot {
+    name: String,
+    drone: usize,
+    transport: Transport,
+    decoder: FrameDecoder,
+    encoder: Encoder,
+    forward: Option<Forward>,
+    armed: bool,
+    controls: [f64; 4],
+    answered: bool,
+    awaiting: bool,
+    /// Its link closed while the fleet was stopping (PX4 shutting down): skipped from then on.
+    gone: bool,
+    connected_at: Instant,
+    last_heard: Instant,
+}
+
+impl Autopilot {
+    /// `name` says which autopilot it is in errors ("PX4 instance 0"); it flies world drone
+    /// `drone` (0-based).
+    pub fn new(name: impl Into<String>, drone: usize, transport: Transport) -> Self {
+        let now = Instant::now();
+        Self {
+            name: name.into(),
+            drone,
+            transport,
+            decoder: FrameDecoder::new(),
+            encoder: Encoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID),
+            forward: None,
+            armed: false,
+            controls: [0.0; 4],
+            answered: false,
+            awaiting: false,
+            gone: false,
+            connected_at: now,
+            last_heard: now,
+        }
+    }
+
+    pub fn with_forward(mut self, forward: Forward) -> Self {
+        self.forward = Some(forward);
+        self
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The motor outputs last received (0..1).
+    pub fn controls(&self) -> [f64; 4] {
+        self.controls
+    }
+
+    fn closed(&self, source: std::io::Error) -> SitlError {
+        SitlError::Closed {
+            name: self.name.clone(),
+            source,
+        }
+    }
+
+    /// Reads what has arrived; takes actuator answers, forwards the rest.
+    fn poll(&mut self, buf: &mut [u8], received: &mut Vec<Received>) -> Result<(), SitlError> {
+        loop {
+            let n = self.transport.recv(buf).map_err(|e| self.closed(e))?;
+            if n == 0 {
+                break;
+            }
+            self.last_heard = Instant::now();
+            if let Some(f) = &mut self.forward {
+                let (socket, peer) = (&f.socket, f.peer);
+                f.splitter.push(&buf[..n], |frame| {
+                    // A ground station that is not there loses the telemetry, as over radio.
+                    let _ = socket.send_to(frame, peer);
+                });
+            }
+            received.clear();
+            self.decoder.push(&buf[..n], None, received);
+            for r in received.iter() {
+                if let MavMessage::HIL_ACTUATOR_CONTROLS(a) = &r.message {
+                    self.armed = a.mode.bits() & MODE_ARMED != 0;
+                    for (c, v) in self.controls.iter_mut().zip(a.controls) {
+                        *c = f64::from(v).clamp(0.0, 1.0);
+                    }
+                    self.answered = true;
+                    self.awaiting = false;
+                }
+            }
+        }
+        if let Some(f) = &mut self.forward {
+            while let Ok((n, from)) = f.socket.recv_from(buf) {
+                f.peer = from;
+                if let Err(source) = self.transport.send(&buf[..n]) {
+                    return Err(SitlError::Closed {
+                        name: self.name.clone(),
+                        source,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn check_alive(&self, timing: &Timing) -> Result<(), SitlError> {
+        let (since, limit) = if self.answered {
+            (self.last_heard.elapsed(), timing.silence_timeout)
+        } else {
+            (self.connected_at.elapsed(), timing.boot_timeout)
+        };
+        if since > limit {
+            return Err(SitlError::Silent {
+                name: self.name.clone(),
+                seconds: since.as_secs_f64(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Accepts PX4 SITL instances `first_instance..first_instance + count` on their simulator ports;
+/// instance `first_instance + k` flies drone `k`. Bind first ([`listen_for_instances`]), then start
+/// PX4, then accept.
+pub fn accept_instances(
+    listeners: Vec<(u16, std::net::TcpListener)>,
+    timeout: Duration,
+) -> Result<Vec<Autopilot>, SitlError> {
+    let deadline = Instant::now() + timeout;
+    let mut out = Vec::new();
+    for (k, (instance, listener)) in listeners.into_iter().enumerate() {
+        let name = format!("PX4 instance {instance}");
+        let left = deadline.saturating_duration_since(Instant::now());
+        let transport = Transport::accept(&listener, left).map_err(|_| SitlError::NeverConnected {
+            name: name.clone(),
+            port: sitl_port(instance).unwrap_or(0),
+            seconds: timeout.as_secs_f64(),
+        })?;
+        out.push(Autopilot::new(name, k, transport));
+    }
+    Ok(out)
+}
+
+/// Binds the simulator ports of PX4 SITL instances `first..first + count`.
+pub fn listen_for_instances(first: u16, count: u16) -> Result<Vec<(u16, std::net::TcpListener)>, SitlError> {
+    (first..first + count)
+        .map(|i| {
+            Transport::listen_for_instance(i)
+                .map(|l| (i, l))
+                .map_err(|source| SitlError::Listen {
+                    name: format!("PX4 instance {i}"),
+                    source,
+                })
+        })
+        .collect()
+}
+
+/// The world and the autopilots flying it.
+pub struct SitlFleet {
+    world: World,
+    autopilots: Vec<Autopilot>,
+    sensors: HilSensors,
+    timing: Timing,
+    time_us: u64,
+    started: Option<(Instant, u64)>,
+    /// The autopilots are being shut down: a link that closes is no error.
+    stopping: bool,
+    stats: SitlStats,
+    buf: Vec<u8>,
+    messages: Vec<MavMessage>,
+    received: Vec<Received>,
+    bytes: Vec<u8>,
+}
+
+impl SitlFleet {
+    pub fn new(world: World, autopilots: Vec<Autopilot>, timing: Timing) -> Result<Self, SitlError> {
+        let drones = world.drone_count();
+        if let Some(ap) = autopilots.iter().find(|a| a.drone >= drones) {
+            return Err(SitlError::NoSuchDrone {
+                name: ap.name.clone(),
+                drone: ap.drone + 1,
+                drones,
+            });
+        }
+        let unix_start_us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let cfg = world.config();
+        let sensors = HilSensors::new(
+            drones,
+            Home::PX4_DEFAULT,
+            SensorNoise::PIXHAWK,
+            cfg.gravity_m_s2,
+            cfg.seed ^ 0x5177,
+            unix_start_us,
+        );
+        Ok(Self {
+            time_us: world.time_us(),
+            world,
+            autopilots,
+            sensors,
+            timing,
+            started: None,
+            stopping: false,
+            stats: SitlStats::default(),
+            buf: vec![0u8; 16 * 1024],
+            messages: Vec::new(),
+            received: Vec::new(),
+            bytes: Vec::new(),
+        })
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    pub fn autopilots(&self) -> &[Autopilot] {
+        &self.autopilots
+    }
+
+    /// Simulated time, µs: the autopilots' clock in lockstep.
+    pub fn time_us(&self) -> u64 {
+        self.time_us
+    }
+
+    pub fn stats(&self) -> SitlStats {
+        self.stats
+    }
+
+    /// From now on an autopilot that closes its link (PX4 shutting down) drops out of the fleet
+    /// instead of stopping it. PX4 in lockstep needs its clock to advance to shut down, so the
+    /// fleet keeps stepping while it does.
+    pub fn set_stopping(&mut self) {
+        self.stopping = true;
+    }
+
+    /// Whether every autopilot has closed its link.
+    pub fn all_gone(&self) -> bool {
+        self.autopilots.iter().all(|a| a.gone)
+    }
+
+    /// One step: physics under the last motor outputs, sensors out, answers in.
+    pub fn step(&mut self) -> Result<(), SitlError> {
+        let (wall0, sim0) = *self.started.get_or_insert((Instant::now(), self.time_us));
+        for ap in &self.autopilots {
+            self.world.set_actuators(ap.drone, Some(ap.controls));
+            self.world.set_armed(ap.drone, ap.armed);
+        }
+        let t = self.time_us + STEP_US;
+        self.world.run_until(t as f64 * 1e-6);
+        self.time_us = t;
+        // PX4's EKF makes the drones' odometry; the world's own estimate is not wanted here.
+        let out = self.world.outputs_mut();
+        out.odometry.clear();
+        out.load_imu.clear();
+        out.load_truth.clear();
+        let dt_s = STEP_US as f64 * 1e-6;
+        for ap in self.autopilots.iter_mut().filter(|a| !a.gone) {
+            self.messages.clear();
+            self.sensors
+                .sample(ap.drone, t, self.world.drone(ap.drone), dt_s, &mut self.messages);
+            self.bytes.clear();
+            for m in &self.messages {
+                ap.encoder.push(m, None, &mut self.bytes);
+            }
+            match ap.transport.send(&self.bytes) {
+                Ok(()) => ap.awaiting = self.timing.lockstep && ap.answered,
+                Err(_) if self.stopping => ap.gone = true,
+                Err(e) => return Err(ap.closed(e)),
+            }
+        }
+        self.collect_answers()?;
+        self.stats.steps += 1;
+        if let Some(speed) = self.timing.speed.filter(|s| *s > 0.0) {
+            let due = wall0 + Duration::from_secs_f64((t - sim0) as f64 * 1e-6 / speed);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        Ok(())
+    }
+
+    fn collect_answers(&mut self) -> Result<(), SitlError> {
+        let deadline = Instant::now() + self.timing.answer_timeout;
+        loop {
+            for ap in self.autopilots.iter_mut().filter(|a| !a.gone) {
+                let polled = ap
+                    .poll(&mut self.buf, &mut self.received)
+                    .and_then(|()| ap.check_alive(&self.timing));
+                match polled {
+                    Ok(()) => {}
+                    Err(_) if self.stopping => {
+                        ap.gone = true;
+                        ap.awaiting = false;
+                    }
+                    Err(e) => return Err(e),
+                }
+            }
+            if !self.autopilots.iter().any(|a| a.awaiting) {
+                self.stats.answers += self.autopilots.iter().filter(|a| a.answered).count() as u64;
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                for ap in self.autopilots.iter_mut().filter(|a| a.awaiting) {
+                    ap.awaiting = false;
+                    self.stats.answers_missed += 1;
+                }
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+
+    /// The world's true state, with each drone's arming as its autopilot reports it.
+    pub fn truth(&self) -> Truth {
+        let w = &self.world;
+        let drones = (0..w.drone_count())
+            .map(|i| DroneTruth {
+                vehicle: (i + 1) as u8,
+                body: BodyTruth::of(w.drone(i)),
+                armed: self.autopilots.iter().any(|a| a.drone == i && a.armed),
+                landed: w.landed(i),
+                // The simulator link does not carry PX4's navigation state.
+                nav_state: 0,
+                cable_tension_n: w.cable_tension(i).load_end_n,
+                link_cut: false,
+            })
+            .collect();
+        Truth {
+            time_us: self.time_us,
+            load: BodyTruth::of(w.load()),
+            drones,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitter_yields_whole_frames_across_reads_and_skips_noise() {
+        let v2 = |len: u8| {
+            let mut f = vec![0xFD, len, 0, 0, 0, 1, 1, 0, 0, 0];
+            f.extend(std::iter::repeat_n(7u8, usize::from(len) + 2));
+            f
+        };
+        let (a, b) = (v2(3), v2(5));
+        let mut stream = vec![0x00, 0x42];
+        stream.extend(&a);
+        stream.extend(&b);
+        let mut s = FrameSplitter::default();
+        let mut frames = Vec::new();
+        let (first, second) = stream.split_at(9);
+        s.push(first, |f| frames.push(f.to_vec()));
+        assert!(frames.is_empty());
+        s.push(second, |f| frames.push(f.to_vec()));
+        assert_eq!(frames, vec![a, b]);
+    }
+}
