@@ -495,6 +495,138 @@ impl SitlFleet {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::px4::frame::{Encoder, FrameDecoder};
+    use crate::world::{Scenario, WorldConfig};
+    use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavModeFlag};
+    use std::io::{Read, Write};
+    use std::net::TcpStream;
+
+    fn one_drone_world() -> World {
+        let scenario = Scenario::from_toml_str(
+            "[mission]\ndrones = 1\n[world]\nload_mass_kg = 0.2\nstart = \"ground\"\n",
+            "fleet.rs",
+        )
+        .unwrap();
+        World::new(WorldConfig::from_scenario(&scenario)).unwrap()
+    }
+
+    /// A stand-in for PX4's simulator_mavlink: connects, and answers the first `answers`
+    /// HIL_SENSOR with armed motor outputs `u`; then hangs up, or with `stay` reads on until the
+    /// fleet hangs up. Returns the sensor time stamps it answered.
+    fn fake_px4(port: u16, u: f32, answers: usize, stay: bool) -> std::thread::JoinHandle<Vec<u64>> {
+        std::thread::spawn(move || {
+            let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+            let (mut dec, mut enc) = (FrameDecoder::new(), Encoder::new(1, 1));
+            let (mut buf, mut got, mut stamps) = ([0u8; 4096], Vec::new(), Vec::new());
+            loop {
+                let n = s.read(&mut buf).unwrap_or(0);
+                if n == 0 || (!stay && stamps.len() >= answers) {
+                    break;
+                }
+                got.clear();
+                dec.push(&buf[..n], None, &mut got);
+                for r in &got {
+                    if let (MavMessage::HIL_SENSOR(h), true) = (&r.message, stamps.len() < answers) {
+                        stamps.push(h.time_usec);
+                        let mut controls = [0.0f32; 16];
+                        controls[..4].fill(u);
+                        let answer = MavMessage::HIL_ACTUATOR_CONTROLS(HIL_ACTUATOR_CONTROLS_DATA {
+                            time_usec: h.time_usec,
+                            flags: HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
+                            controls,
+                            mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                        });
+                        let mut out = Vec::new();
+                        enc.push(&answer, None, &mut out);
+                        s.write_all(&out).unwrap();
+                    }
+                }
+            }
+            stamps
+        })
+    }
+
+    fn listener() -> (u16, std::net::TcpListener) {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        (l.local_addr().unwrap().port(), l)
+    }
+
+    #[test]
+    fn lockstep_waits_for_each_answer_and_full_thrust_lifts_the_drone() {
+        let (port, l) = listener();
+        let px4 = fake_px4(port, 1.0, 500, true);
+        let ap = Autopilot::new("fake PX4", 0, Transport::accept(&l, Duration::from_secs(5)).unwrap());
+        let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
+        let z0 = fleet.world().drone(0).pos_ned_m.z;
+        for _ in 0..500 {
+            fleet.step().unwrap();
+        }
+        let (stats, climbed, armed) = (
+            fleet.stats(),
+            z0 - fleet.world().drone(0).pos_ned_m.z,
+            fleet.autopilots()[0].armed(),
+        );
+        drop(fleet);
+        let stamps = px4.join().unwrap();
+        // PX4's clock: one stamp per 4 ms step, none skipped or repeated.
+        assert_eq!(stamps.len(), 500);
+        assert!(stamps.windows(2).all(|w| w[1] - w[0] == STEP_US), "{:?}", &stamps[..5]);
+        assert!(armed);
+        // 34 N against 21 N of weight (and the 0.2 kg load once lifted) for 2 s.
+        assert!(climbed > 5.0, "climbed {climbed} m");
+        assert_eq!(stats.answers_missed, 0);
+        assert!(
+            stats.answers >= 499,
+            "every step after the first answer waited for one: {stats:?}"
+        );
+    }
+
+    #[test]
+    fn an_autopilot_that_hangs_up_is_named() {
+        let (port, l) = listener();
+        let px4 = fake_px4(port, 0.0, 3, false);
+        let ap = Autopilot::new(
+            "PX4 instance 7",
+            0,
+            Transport::accept(&l, Duration::from_secs(5)).unwrap(),
+        );
+        let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
+        let err = (0..100)
+            .find_map(|_| fleet.step().err())
+            .expect("the closed link is an error");
+        px4.join().unwrap();
+        let text = err.to_string();
+        assert!(text.starts_with("PX4 instance 7: the simulator link closed"), "{text}");
+    }
+
+    #[test]
+    fn an_autopilot_that_never_connects_is_named_with_its_port() {
+        let listeners = vec![(3, std::net::TcpListener::bind("127.0.0.1:0").unwrap())];
+        let err = accept_instances(listeners, Duration::from_millis(100)).err().unwrap();
+        let text = err.to_string();
+        assert!(
+            text.contains("PX4 instance 3") && text.contains("127.0.0.1:4563"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_stopping_fleet_lets_autopilots_go() {
+        let (port, l) = listener();
+        let px4 = fake_px4(port, 0.0, 3, false);
+        let ap = Autopilot::new(
+            "PX4 instance 0",
+            0,
+            Transport::accept(&l, Duration::from_secs(5)).unwrap(),
+        );
+        let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
+        fleet.set_stopping();
+        for _ in 0..100 {
+            fleet.step().unwrap();
+        }
+        px4.join().unwrap();
+        assert!(fleet.all_gone());
+    }
 
     #[test]
     fn splitter_yields_whole_frames_across_reads_and_skips_noise() {
