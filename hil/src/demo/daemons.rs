@@ -12,6 +12,7 @@ use nix::unistd::Pid;
 use serde::Serialize;
 
 use super::report::round;
+use crate::process::{parse_status_kb, proc_cpu_s, proc_status, still_running};
 
 /// CPU and memory of one daemon over the flight, rounded as the summary shows them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -73,17 +74,7 @@ impl Daemon {
 
     /// Whether the process is still running (reaps it when it has ended).
     pub fn running(&mut self) -> bool {
-        if self.exit.is_some() {
-            return false;
-        }
-        match self.child.try_wait() {
-            Ok(Some(status)) => {
-                self.exit = Some(status);
-                false
-            }
-            Ok(None) => true,
-            Err(_) => false,
-        }
+        still_running(&mut self.child, &mut self.exit)
     }
 
     /// Reads CPU time and RSS from /proc.
@@ -157,75 +148,5 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         // Never leave a daemon behind, whatever happened to the demo.
         self.kill();
-    }
-}
-
-/// utime + stime of a process, seconds.
-pub(crate) fn proc_cpu_s(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    parse_stat_cpu_ticks(&stat).map(|ticks| ticks as f64 / clock_ticks_per_s())
-}
-
-/// Fields 14 and 15 of /proc/PID/stat, counted after the parenthesised command name (which may
-/// itself hold spaces or parentheses).
-fn parse_stat_cpu_ticks(stat: &str) -> Option<u64> {
-    let rest = &stat[stat.rfind(')')? + 1..];
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    // rest starts at field 3 (state), so field n is fields[n - 3].
-    let utime: u64 = fields.get(11)?.parse().ok()?;
-    let stime: u64 = fields.get(12)?.parse().ok()?;
-    Some(utime + stime)
-}
-
-fn clock_ticks_per_s() -> f64 {
-    match nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK) {
-        Ok(Some(t)) if t > 0 => t as f64,
-        _ => 100.0,
-    }
-}
-
-/// The text of /proc/`process`/status (`process` a pid, or "self").
-fn proc_status(process: &str) -> Option<String> {
-    std::fs::read_to_string(format!("/proc/{process}/status")).ok()
-}
-
-/// A kB field of /proc/`process`/status.
-pub(crate) fn proc_status_kb(process: &str, key: &str) -> Option<u64> {
-    parse_status_kb(&proc_status(process)?, key)
-}
-
-fn parse_status_kb(status: &str, key: &str) -> Option<u64> {
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix(key))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stat_cpu_fields_are_found_after_an_awkward_command_name() {
-        let stat = "4242 (sl ung) d) S 1 4242 4242 0 -1 4194560 100 0 0 0 7 5 0 0 20 0 3 0 123 456 789";
-        assert_eq!(parse_stat_cpu_ticks(stat), Some(12));
-        assert_eq!(parse_stat_cpu_ticks("garbage"), None);
-    }
-
-    #[test]
-    fn status_rss_is_read_in_kilobytes() {
-        let status = "Name:\tslung-hil\nVmHWM:\t  9000 kB\nVmRSS:\t  8123 kB\n";
-        assert_eq!(parse_status_kb(status, "VmRSS:"), Some(8123));
-        assert_eq!(parse_status_kb(status, "VmSwap:"), None);
-    }
-
-    #[test]
-    fn own_process_has_cpu_time_and_memory() {
-        let pid = std::process::id();
-        assert!(proc_cpu_s(pid).is_some());
-        let rss = proc_status_kb("self", "VmRSS:").expect("VmRSS");
-        let anon = proc_status_kb("self", "RssAnon:").expect("RssAnon");
-        assert!(anon > 0 && anon < rss, "RssAnon {anon} kB of VmRSS {rss} kB");
     }
 }

@@ -117,5 +117,5 @@ pub fn run(dir: &Path, log_s: f64) -> anyhow::Result<BenchDiagnose> {
 }
 
 fn peak_rss_mb() -> Option<f64> {
-    Some(crate::demo::daemons::proc_status_kb("self", "VmHWM:")? as f64 / 1024.0)
+    Some(crate::process::proc_status_kb("self", "VmHWM:")? as f64 / 1024.0)
 }

@@ -33,17 +33,7 @@ impl Px4Instance {
     }
 
     pub fn running(&mut self) -> bool {
-        if self.exit.is_some() {
-            return false;
-        }
-        match self.child.try_wait() {
-            Ok(Some(status)) => {
-                self.exit = Some(status);
-                false
-            }
-            Ok(None) => true,
-            Err(_) => false,
-        }
+        crate::process::still_running(&mut self.child, &mut self.exit)
     }
 
     /// SIGINT (PX4 shuts down and closes its log), SIGKILL after `grace`. In lockstep PX4 shuts
@@ -92,7 +82,7 @@ impl Px4Instance {
 
     /// utime + stime so far, s (None once it has exited).
     pub fn cpu_s(&self) -> Option<f64> {
-        crate::demo::daemons::proc_cpu_s(self.pid())
+        crate::process::proc_cpu_s(self.pid())
     }
 }
 
