@@ -1,9 +1,9 @@
 //! Real PX4 v1.15.4 SITL (from `../shared/px4`) flying our world: the whole demo mission with
 //! three PX4 processes in lockstep at twice real time, judged from its `summary.json`.
 
-use std::io::Read;
-use std::process::Command;
-use std::time::Instant;
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
@@ -70,5 +70,51 @@ fn the_mission_flies_on_three_px4_sitl_processes_at_twice_real_time() {
         let mut magic = [0u8; 7];
         std::fs::File::open(&ulog).unwrap().read_exact(&mut magic).unwrap();
         assert_eq!(&magic, b"ULog\x01\x12\x35", "{}", ulog.display());
+    }
+}
+
+#[test]
+fn ctrl_c_stops_every_px4_it_started() {
+    let out = tempfile::tempdir().unwrap();
+    let mut demo = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
+        .args(["demo", "--autopilot", "px4-sitl", "--speed-factor", "2", "--out"])
+        .arg(out.path())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("slung-hil runs");
+    let mut pids = Vec::new();
+    let mut lines = BufReader::new(demo.stderr.take().unwrap()).lines();
+    while pids.len() < 3 {
+        let line = lines.next().expect("the demo names its PX4 processes").unwrap();
+        if let Some(rest) = line.split(": pid ").nth(1) {
+            pids.push(rest.split(',').next().unwrap().parse::<i32>().unwrap());
+        }
+    }
+    // Mid-flight (the drones are arming or climbing by now).
+    std::thread::sleep(Duration::from_secs(8));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(demo.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let drain = std::thread::spawn(move || lines.count());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(status) = demo.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "the demo did not stop on SIGINT");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    drain.join().unwrap();
+    assert!(!status.success(), "an interrupted mission is not completed");
+    for pid in pids {
+        // The runtime's folder is gone by now: a survivor's exe reads `.../bin/px4 (deleted)`.
+        let exe = std::fs::read_link(format!("/proc/{pid}/exe"));
+        assert!(
+            exe.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::NotFound)
+                || exe.as_ref().is_ok_and(|p| !p.to_string_lossy().contains("bin/px4")),
+            "PX4 pid {pid} still runs: {exe:?}"
+        );
     }
 }

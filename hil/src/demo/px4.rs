@@ -93,6 +93,15 @@ impl Px4Run {
             .tempdir()
             .context("creating PX4's working folders")?;
         let mut instances = instances::start(&runtime, 0, n, &params, work.path())?;
+        for i in &instances {
+            eprintln!(
+                "slung-hil demo: PX4 instance {}: pid {}, simulator TCP 127.0.0.1:{}, offboard UDP {}",
+                i.instance,
+                i.pid(),
+                4560 + i.instance,
+                OFFBOARD_PORT + i.instance
+            );
+        }
         let autopilots = match accept_instances(listeners, CONNECT_TIMEOUT) {
             Ok(a) => a,
             Err(e) => {
