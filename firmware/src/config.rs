@@ -15,8 +15,9 @@ pub const MAX_WAYPOINTS: usize = 16;
 pub const MAX_STREAMS: usize = 12;
 
 /// The streams [`OffboardConfig::default`] requests: (MAVLink message id, Hz; 0 stops it).
-pub const DEFAULT_STREAMS: [(u16, f32); 9] = [
+pub const DEFAULT_STREAMS: [(u16, f32); 10] = [
     (331, 50.0), // ODOMETRY
+    (30, 0.0),   // ATTITUDE: PX4's onboard link sends it at 100 Hz
     (31, 0.0),   // ATTITUDE_QUATERNION
     (32, 0.0),   // LOCAL_POSITION_NED
     (245, 5.0),  // EXTENDED_SYS_STATE

@@ -594,9 +594,9 @@ mod tests {
             Control::Continue
         ));
         assert_eq!(fleet.time_us(), 100_000);
-        // Without an offboard stream the switch back to OFFBOARD changes nothing.
+        // Disarmed, PX4 takes any mode, OFFBOARD without a setpoint stream too.
         control(&mut fleet, None, "rc 1 offboard", true).unwrap();
-        assert_ne!(
+        assert_eq!(
             fleet.vehicle(1).unwrap().commander.nav_state(),
             slung_proto::msg::VehicleStatus::NAVIGATION_STATE_OFFBOARD
         );

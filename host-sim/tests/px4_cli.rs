@@ -39,6 +39,9 @@ fn serve_prints_one_line_per_vehicle_links_ptys_and_steps_in_lockstep() {
     }
     writeln!(stdin, "step 0.5").unwrap();
     assert_eq!(lines.next().unwrap().unwrap(), "ok 500000");
+    // Disarmed, PX4 takes any mode: OFFBOARD needs no setpoint stream until arming.
+    writeln!(stdin, "rc 2 offboard").unwrap();
+    assert_eq!(lines.next().unwrap().unwrap(), "ok changed");
     writeln!(stdin, "rc 2 offboard").unwrap();
     assert_eq!(lines.next().unwrap().unwrap(), "ok unchanged");
     writeln!(stdin, "rc 9 posctl").unwrap();

@@ -217,7 +217,8 @@ fn near(a: [f32; 3], b: [f32; 3], tol_m: f32) -> bool {
 #[test]
 fn arm_takeoff_offboard_land_over_a_pty() {
     let mut rig = Rig::new();
-    assert!(rig.run_until(1.5, |c| c.last_heartbeat() == Some((POSCTL, false))));
+    // PX4 boots in Hold.
+    assert!(rig.run_until(1.5, |c| c.last_heartbeat() == Some((AUTO_LOITER, false))));
     let start = rig.client.last_position().unwrap();
     assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     assert_eq!(
@@ -245,8 +246,8 @@ fn arm_takeoff_offboard_land_over_a_pty() {
     );
     rig.client.stream = None;
     assert!(rig.run_until(2.0, |c| c.last_heartbeat() == Some((AUTO_LAND, true))));
-    // Landed, then auto-disarmed after COM_DISARM_LAND.
-    assert!(rig.run_until(20.0, |c| c.last_heartbeat() == Some((AUTO_LAND, false))));
+    // Landed, then auto-disarmed after COM_DISARM_LAND, back in the last mode that allows arming.
+    assert!(rig.run_until(20.0, |c| c.last_heartbeat() == Some((OFFBOARD, false))));
     let p = rig.client.last_position().unwrap();
     assert!(
         (p[2] - start[2]).abs() < 0.1 && near(p, [target[0], target[1], p[2]], 0.3),
@@ -257,17 +258,22 @@ fn arm_takeoff_offboard_land_over_a_pty() {
 #[test]
 fn every_refusal_has_px4s_result() {
     let mut rig = Rig::new();
-    // OFFBOARD without a setpoint stream.
-    assert_eq!(rig.set_mode(6.0, 0.0), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
-    // A 1 Hz stream is not enough.
-    for _ in 0..3 {
-        rig.client.stream = Some([0.0, 0.0, 0.0]);
-        rig.client.pump(rig.now());
-        rig.client.stream = None;
-        rig.run(1.0);
-    }
-    assert_eq!(rig.set_mode(6.0, 0.0), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
-    // Arming twice: PX4 answers the second with ACCEPTED (nothing to change).
+    // OFFBOARD without a setpoint stream: taken while disarmed, but arming there is refused,
+    // forced (param2 21196) or not: PX4 checks every arm command from MAVLink.
+    assert_eq!(rig.set_mode(6.0, 0.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+    assert_eq!(
+        rig.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+    );
+    // Position mode needs stick input to arm.
+    assert_eq!(rig.set_mode(3.0, 0.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+    // Arming twice in Hold: PX4 answers the second with ACCEPTED (nothing to change).
+    assert_eq!(rig.set_mode(4.0, 3.0), Some(MavResult::MAV_RESULT_ACCEPTED));
     assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     // A command PX4 does not handle, as COMMAND_LONG and as COMMAND_INT.
@@ -358,8 +364,9 @@ fn rc_switch_leaves_offboard_for_position_and_returns() {
     let mut rig = Rig::new();
     let start = rig.client.last_position().unwrap();
     let hover = [start[0], start[1], start[2] - 2.0];
-    // Without a stream, flipping the switch to OFFBOARD does nothing.
-    assert!(!rig.fleet.rc_switch(1, RcSwitch::Offboard));
+    // Disarmed, the switch takes OFFBOARD with no stream; arming there needs one.
+    assert!(rig.fleet.rc_switch(1, RcSwitch::Offboard));
+    assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
     rig.client.stream = Some(hover);
     rig.run(1.2);
     assert_eq!(rig.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));

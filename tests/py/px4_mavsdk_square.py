@@ -7,7 +7,7 @@ import sys
 from mavsdk import System
 import os
 
-from mavsdk.offboard import OffboardError, PositionNedYaw
+from mavsdk.offboard import PositionNedYaw
 
 
 async def wait_near(drone, target, tol_m=0.3):
@@ -29,15 +29,9 @@ async def fly(udp_port, grpc_port):
         break
     x0, y0, z0 = start.north_m, start.east_m, start.down_m
     await drone.action.arm()
-    # The emulator (DESIGN.md) takes OFFBOARD only after ~1 s of setpoints; MAVSDK stops its
-    # stream when the vehicle is not in OFFBOARD 3 s after start(), so start() is retried.
-    for attempt in range(6):
-        await drone.offboard.set_position_ned(PositionNedYaw(x0, y0, z0 - 3.0, 0.0))
-        try:
-            await drone.offboard.start()
-            break
-        except OffboardError:
-            await asyncio.sleep(1.2)
+    # MAVSDK's standard start, which PX4 v1.15 takes at once: one setpoint, then OFFBOARD.
+    await drone.offboard.set_position_ned(PositionNedYaw(x0, y0, z0 - 3.0, 0.0))
+    await drone.offboard.start()
     reached = []
     for dx, dy in [(0, 0), (4, 0), (4, 4), (0, 4), (0, 0)]:
         target = (x0 + dx, y0 + dy, z0 - 3.0)

@@ -52,7 +52,7 @@ fn pymavlink_reads_every_onboard_stream_at_its_rate_over_a_pty() {
     let v: Value = serde_json::from_str(out.trim()).expect("script prints JSON");
     assert_eq!(v["sysid"], 1);
     assert_eq!(v["autopilot"], 12, "MAV_AUTOPILOT_PX4");
-    assert_eq!(v["custom_mode"], 3 << 16, "POSCTL");
+    assert_eq!(v["custom_mode"], 4 << 16 | 3 << 24, "PX4 boots in Hold (AUTO.LOITER)");
     assert!(v["span_s"].as_f64().unwrap() > 2.5, "{v}");
     for (name, hz) in [
         ("HEARTBEAT", 1.0),

@@ -120,7 +120,8 @@ impl Fleet {
             return false;
         };
         let snap = self.snapshot(i);
-        self.vehicles[i].commander.rc_switch(to, self.time_us, &snap.state)
+        let v = &mut self.vehicles[i];
+        v.commander.rc_switch(to, self.time_us, &snap.state, &v.params)
     }
 
     /// Cuts vehicle `system_id`'s link for `seconds` from now: what either side sends is lost, as

@@ -1,7 +1,8 @@
 //! Emulated Pixhawk 6X autopilots running PX4, over MAVLink 2 (DESIGN.md §3 "Emulated Pixhawk").
 //!
-//! - [`commander`]: PX4's modes, arming and pre-arm checks, offboard signal and loss failsafe,
-//!   land detector and auto-disarm, flight termination, the RC mode switch.
+//! - [`commander`]: PX4's modes (user intention and failsafe fallbacks), arming and pre-arm checks,
+//!   offboard signal and loss failsafe, stick input (MANUAL_CONTROL) and its loss, land detector and
+//!   auto-disarm, flight termination, the RC mode switch.
 //! - [`params`]: the modelled parameters (COM_OF_LOSS_T, COM_OBL_RC_ACT, MPC_*, ...).
 //! - [`streams`]: Onboard-mode message rates, SET_MESSAGE_INTERVAL.
 //! - [`frame`]: MAVLink 1/2 frame decoding and encoding with signing.

@@ -60,12 +60,24 @@ impl Params {
                 value: Float(10.0),
             },
             Param {
+                name: "COM_SPOOLUP_TIME",
+                value: f(c.com_spoolup_time_s),
+            },
+            Param {
+                name: "COM_FAIL_ACT_T",
+                value: Float(5.0),
+            },
+            Param {
                 name: "COM_OBL_RC_ACT",
                 value: Int(0),
             },
             Param {
                 name: "COM_OF_LOSS_T",
                 value: Float(1.0),
+            },
+            Param {
+                name: "COM_RC_LOSS_T",
+                value: Float(0.5),
             },
             Param {
                 name: "MAV_SYS_ID",
@@ -86,6 +98,14 @@ impl Params {
             Param {
                 name: "MPC_TILTMAX_AIR",
                 value: f(c.mpc_tiltmax_air_deg),
+            },
+            Param {
+                name: "MPC_TILTMAX_LND",
+                value: f(c.mpc_tiltmax_lnd_deg),
+            },
+            Param {
+                name: "MPC_TKO_RAMP_T",
+                value: f(c.mpc_tko_ramp_t_s),
             },
             Param {
                 name: "MPC_TKO_SPEED",
@@ -134,6 +154,10 @@ impl Params {
             Param {
                 name: "MPC_Z_VEL_P_ACC",
                 value: f(c.mpc_z_vel_p_acc),
+            },
+            Param {
+                name: "NAV_RCL_ACT",
+                value: Int(2),
             },
             Param {
                 name: "RTL_RETURN_ALT",

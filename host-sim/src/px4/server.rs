@@ -137,6 +137,9 @@ impl Vehicle {
                 let (sp, mode) = attitude_target_setpoint(m, snap, self.params.f32("MPC_THR_HOVER"), now);
                 self.commander.offboard_setpoint(sp, mode, now);
             }
+            MavMessage::MANUAL_CONTROL(_) => {
+                self.commander.manual_control(now);
+            }
             MavMessage::PARAM_REQUEST_LIST(_) => {
                 for index in 0..self.params.len() {
                     self.send_param(index);

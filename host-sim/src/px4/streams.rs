@@ -5,7 +5,7 @@ pub const STREAMS: [(u32, f32); 11] = [
     (0, 1.0),    // HEARTBEAT
     (1, 5.0),    // SYS_STATUS
     (2, 1.0),    // SYSTEM_TIME
-    (30, 0.0),   // ATTITUDE
+    (30, 100.0), // ATTITUDE
     (31, 50.0),  // ATTITUDE_QUATERNION
     (32, 30.0),  // LOCAL_POSITION_NED
     (105, 50.0), // HIGHRES_IMU

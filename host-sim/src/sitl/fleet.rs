@@ -91,7 +91,7 @@ impl Timing {
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct SitlStats {
     pub steps: u64,
-    /// Answers that came within the step (lockstep).
+    /// HIL_ACTUATOR_CONTROLS received, from all autopilots.
     pub answers: u64,
     /// Steps that went on without an autopilot's answer.
     pub answers_missed: u64,
@@ -160,7 +160,10 @@ pub struct Autopilot {
     armed: bool,
     controls: [f64; 4],
     answered: bool,
-    awaiting: bool,
+    /// In lockstep: the sensor time stamp whose answer is awaited (PX4 stamps its answer with
+    /// its clock, which that sensor message set, so an answer at or after it is the one).
+    awaiting_us: Option<u64>,
+    answers: u64,
     /// Its link closed while the fleet was stopping (PX4 shutting down): skipped from then on.
     gone: bool,
     connected_at: Instant,
@@ -182,7 +185,8 @@ impl Autopilot {
             armed: false,
             controls: [0.0; 4],
             answered: false,
-            awaiting: false,
+            awaiting_us: None,
+            answers: 0,
             gone: false,
             connected_at: now,
             last_heard: now,
@@ -238,7 +242,10 @@ impl Autopilot {
                         *c = f64::from(v).clamp(0.0, 1.0);
                     }
                     self.answered = true;
-                    self.awaiting = false;
+                    self.answers += 1;
+                    if self.awaiting_us.is_some_and(|t| a.time_usec >= t) {
+                        self.awaiting_us = None;
+                    }
                 }
             }
         }
@@ -421,7 +428,7 @@ impl SitlFleet {
                 ap.encoder.push(m, None, &mut self.bytes);
             }
             match ap.transport.send(&self.bytes) {
-                Ok(()) => ap.awaiting = self.timing.lockstep && ap.answered,
+                Ok(()) => ap.awaiting_us = (self.timing.lockstep && ap.answered).then_some(t),
                 Err(_) if self.stopping => ap.gone = true,
                 Err(e) => return Err(ap.closed(e)),
             }
@@ -449,24 +456,25 @@ impl SitlFleet {
                     Ok(()) => {}
                     Err(_) if self.stopping => {
                         ap.gone = true;
-                        ap.awaiting = false;
+                        ap.awaiting_us = None;
                     }
                     Err(e) => return Err(e),
                 }
             }
-            if !self.autopilots.iter().any(|a| a.awaiting) {
-                self.stats.answers += self.autopilots.iter().filter(|a| a.answered).count() as u64;
-                return Ok(());
+            if self.autopilots.iter().all(|a| a.awaiting_us.is_none()) {
+                break;
             }
             if Instant::now() >= deadline {
-                for ap in self.autopilots.iter_mut().filter(|a| a.awaiting) {
-                    ap.awaiting = false;
+                for ap in self.autopilots.iter_mut().filter(|a| a.awaiting_us.is_some()) {
+                    ap.awaiting_us = None;
                     self.stats.answers_missed += 1;
                 }
-                return Ok(());
+                break;
             }
             std::thread::sleep(Duration::from_micros(50));
         }
+        self.stats.answers = self.autopilots.iter().map(|a| a.answers).sum();
+        Ok(())
     }
 
     /// The world's true state, with each drone's arming as its autopilot reports it.
@@ -551,34 +559,46 @@ mod tests {
         (l.local_addr().unwrap().port(), l)
     }
 
+    /// Steps until the autopilots have answered once (the fake connects in its own time).
+    fn step_until_answered(fleet: &mut SitlFleet) {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while fleet.stats().answers == 0 {
+            assert!(Instant::now() < deadline, "no answer");
+            fleet.step().unwrap();
+        }
+    }
+
     #[test]
     fn lockstep_waits_for_each_answer_and_full_thrust_lifts_the_drone() {
         let (port, l) = listener();
-        let px4 = fake_px4(port, 1.0, 500, true);
+        let px4 = fake_px4(port, 1.0, usize::MAX, true);
         let ap = Autopilot::new("fake PX4", 0, Transport::accept(&l, Duration::from_secs(5)).unwrap());
         let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
-        let z0 = fleet.world().drone(0).pos_ned_m.z;
+        step_until_answered(&mut fleet);
+        let (z0, answers0, steps0) = (
+            fleet.world().drone(0).pos_ned_m.z,
+            fleet.stats().answers,
+            fleet.stats().steps,
+        );
         for _ in 0..500 {
             fleet.step().unwrap();
         }
-        let (stats, climbed, armed) = (
-            fleet.stats(),
-            z0 - fleet.world().drone(0).pos_ned_m.z,
-            fleet.autopilots()[0].armed(),
-        );
+        let stats = fleet.stats();
+        let climbed = z0 - fleet.world().drone(0).pos_ned_m.z;
+        let armed = fleet.autopilots()[0].armed();
         drop(fleet);
         let stamps = px4.join().unwrap();
         // PX4's clock: one stamp per 4 ms step, none skipped or repeated.
-        assert_eq!(stamps.len(), 500);
+        assert!(stamps.len() as u64 >= 500 && stamps.len() as u64 <= steps0 + 500);
         assert!(stamps.windows(2).all(|w| w[1] - w[0] == STEP_US), "{:?}", &stamps[..5]);
         assert!(armed);
+        // In lockstep every step waited for its own answer: each sensor stamp was answered (those
+        // sent before the first answer came late) and none was given up on.
+        assert!(stats.answers > answers0 + 490, "{stats:?}");
+        assert_eq!(stats.answers, stats.steps, "{stats:?}");
+        assert_eq!(stats.answers_missed, 0);
         // 34 N against 21 N of weight (and the 0.2 kg load once lifted) for 2 s.
         assert!(climbed > 5.0, "climbed {climbed} m");
-        assert_eq!(stats.answers_missed, 0);
-        assert!(
-            stats.answers >= 499,
-            "every step after the first answer waited for one: {stats:?}"
-        );
     }
 
     #[test]
@@ -591,9 +611,13 @@ mod tests {
             Transport::accept(&l, Duration::from_secs(5)).unwrap(),
         );
         let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
-        let err = (0..100)
-            .find_map(|_| fleet.step().err())
-            .expect("the closed link is an error");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let err = loop {
+            if let Err(e) = fleet.step() {
+                break e;
+            }
+            assert!(Instant::now() < deadline, "the closed link is an error");
+        };
         px4.join().unwrap();
         let text = err.to_string();
         assert!(text.starts_with("PX4 instance 7: the simulator link closed"), "{text}");
@@ -621,11 +645,12 @@ mod tests {
         );
         let mut fleet = SitlFleet::new(one_drone_world(), vec![ap], Timing::lockstep(None)).unwrap();
         fleet.set_stopping();
-        for _ in 0..100 {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !fleet.all_gone() {
+            assert!(Instant::now() < deadline, "the hang-up was never taken");
             fleet.step().unwrap();
         }
         px4.join().unwrap();
-        assert!(fleet.all_gone());
     }
 
     #[test]

@@ -2,9 +2,12 @@
 //! yaw weighted) -> PID rate -> normalised torque and thrust for the mixer.
 //!
 //! Follows PX4's `PositionControl`, `AttitudeControl` and `RateControl` (v1.14/1.15), default gains
-//! from the parameter files (MPC_*, MC_*). Thrust is normalised: 1 is the vehicle's full collective
-//! thrust, `hover_thrust` the value expected to hover (PX4's MPC_THR_HOVER; the x500 airframe sets
-//! 0.60, which is also what the x500 model needs, 20.7 N of 34.2 N).
+//! from the parameter files (MPC_*, MC_*), and mc_pos_control's `TakeoffHandling`: after arming the
+//! motors spool up for COM_SPOOLUP_TIME with no thrust, and a takeoff ramps the upward speed limit
+//! over MPC_TKO_RAMP_T from -g / MPC_Z_VEL_P_ACC, at the landing tilt limit. Thrust is normalised:
+//! 1 is the vehicle's full collective thrust, `hover_thrust` the value expected to hover (PX4's
+//! MPC_THR_HOVER; the x500 airframe sets 0.60, which is also what the x500 model needs, 20.7 N of
+//! 34.2 N).
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -73,6 +76,12 @@ pub struct ControllerParams {
     pub mpc_tiltmax_air_deg: f64,
     pub mpc_thr_hover: f64,
     pub mpc_thr_min: f64,
+    /// MPC_TILTMAX_LND: the tilt limit until the takeoff is done.
+    pub mpc_tiltmax_lnd_deg: f64,
+    /// COM_SPOOLUP_TIME: no thrust for this long after arming.
+    pub com_spoolup_time_s: f64,
+    /// MPC_TKO_RAMP_T: the takeoff's upward speed limit ramp.
+    pub mpc_tko_ramp_t_s: f64,
     pub mpc_thr_max: f64,
     pub mpc_thr_xy_marg: f64,
     /// MPC_VELD_LP: low-pass on the velocity derivative (D term), Hz.
@@ -116,6 +125,9 @@ impl ControllerParams {
             mpc_tiltmax_air_deg: 45.0,
             mpc_thr_hover: 0.60,
             mpc_thr_min: 0.12,
+            mpc_tiltmax_lnd_deg: 12.0,
+            com_spoolup_time_s: 1.0,
+            mpc_tko_ramp_t_s: 3.0,
             mpc_thr_max: 1.0,
             mpc_thr_xy_marg: 0.3,
             mpc_veld_lp_hz: 5.0,
@@ -157,6 +169,16 @@ pub struct ControlOutput {
     pub torque: V3,
 }
 
+/// PX4's TakeoffState (mc_pos_control/Takeoff): a controller is built (and reset) disarmed, and
+/// runs only while armed, so it starts spooling up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum TakeoffState {
+    Spoolup,
+    ReadyForTakeoff,
+    Rampup,
+    Flight,
+}
+
 /// One vehicle's cascade with its integrators and filters.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -179,12 +201,16 @@ pub struct Controller {
     attitude_every: Every,
     rate_every: Every,
     rate_dt_s: f64,
+    takeoff: TakeoffState,
+    armed_s: f64,
+    ramp_progress: f64,
     // Fixed per controller: the filters' coefficients at their loops' rates, the yaw weight, the
-    // cosine of the tilt limit.
+    // cosines of the tilt limits.
     veld_alpha: f64,
     dgyro_alpha: f64,
     yaw_weight: f64,
     cos_tilt_max: f64,
+    cos_tilt_max_lnd: f64,
 }
 
 fn finite_or(v: f32) -> Option<f64> {
@@ -308,6 +334,10 @@ impl Controller {
             dgyro_alpha: lowpass_alpha(p.dgyro_cutoff_hz, rate_dt_s),
             yaw_weight: (p.mc_yaw_p / p.mc_roll_p).clamp(0.0, 1.0),
             cos_tilt_max: p.mpc_tiltmax_air_deg.to_radians().cos(),
+            cos_tilt_max_lnd: p.mpc_tiltmax_lnd_deg.to_radians().cos(),
+            takeoff: TakeoffState::Spoolup,
+            armed_s: 0.0,
+            ramp_progress: 0.0,
             position_every: Every::from_first(steps_per_position),
             p,
         }
@@ -331,6 +361,49 @@ impl Controller {
         let h = self.p.mpc_thr_hover;
         self.vel_int = thrust_ned * (g / h) + V3::new(0.0, 0.0, g);
         self.thr_sp = *thrust_ned;
+        // Already flying: no spool-up, no takeoff ramp.
+        self.takeoff = TakeoffState::Flight;
+    }
+
+    /// PX4's TakeoffHandling::updateTakeoffState and updateRamp: the state after this position
+    /// loop step, and the upward speed limit (m/s, negative: a descent is demanded).
+    fn takeoff_step(&mut self, sp: &TrajectorySetpoint, s: &ControlInput, dt: f64) -> f64 {
+        let p = &self.p;
+        self.armed_s += dt;
+        // PX4's offboard rule for a takeoff request: a setpoint above, or one that climbs.
+        let want = finite_or(sp.position[2]).is_some_and(|z| z < s.pos_ned_m.z)
+            || finite_or(sp.velocity[2]).is_some_and(|v| v < 0.0)
+            || finite_or(sp.acceleration[2]).is_some_and(|a| a < 0.0);
+        if self.takeoff == TakeoffState::Spoolup && self.armed_s >= p.com_spoolup_time_s {
+            self.takeoff = TakeoffState::ReadyForTakeoff;
+        }
+        if self.takeoff == TakeoffState::ReadyForTakeoff && want {
+            self.takeoff = TakeoffState::Rampup;
+            self.ramp_progress = 0.0;
+        }
+        if self.takeoff == TakeoffState::Rampup && self.ramp_progress >= 1.0 {
+            self.takeoff = TakeoffState::Flight;
+        }
+        if self.takeoff == TakeoffState::Flight && s.landed {
+            self.takeoff = TakeoffState::ReadyForTakeoff;
+        }
+        let vz_init = -9.80665 / p.mpc_z_vel_p_acc.max(0.01);
+        match self.takeoff {
+            TakeoffState::Spoolup | TakeoffState::ReadyForTakeoff => vz_init,
+            TakeoffState::Rampup => {
+                self.ramp_progress = if p.mpc_tko_ramp_t_s > dt {
+                    self.ramp_progress + dt / p.mpc_tko_ramp_t_s
+                } else {
+                    1.0
+                };
+                if self.ramp_progress < 1.0 {
+                    vz_init + self.ramp_progress * (p.mpc_z_vel_max_up - vz_init)
+                } else {
+                    p.mpc_z_vel_max_up
+                }
+            }
+            TakeoffState::Flight => p.mpc_z_vel_max_up,
+        }
     }
 
     /// The last thrust vector setpoint (NED, normalised).
@@ -354,9 +427,31 @@ impl Controller {
     }
 
     fn position_loop(&mut self, sp: &TrajectorySetpoint, s: &ControlInput) {
-        let p = &self.p;
         let dt = self.position_dt_s;
+        let speed_up = self.takeoff_step(sp, s, dt);
+        let flying = self.takeoff == TakeoffState::Flight;
+        let mut sp = *sp;
+        if self.takeoff < TakeoffState::Rampup {
+            // Not flying yet: no corrections, no thrust (a strong downward acceleration), and no
+            // integrator windup, as MulticopterPositionControl does.
+            sp = TrajectorySetpoint {
+                acceleration: [0.0, 0.0, 100.0],
+                ..TrajectorySetpoint::default()
+            };
+            self.vel_int = V3::zeros();
+        } else if self.takeoff == TakeoffState::Rampup && sp.velocity[2].is_finite() {
+            // The ramp is not to be amended by an acceleration feed-forward.
+            sp.acceleration[2] = f32::NAN;
+        }
+        let sp = &sp;
+        let p = &self.p;
         let g = 9.80665;
+        let thr_min = if flying { p.mpc_thr_min } else { 0.0 };
+        let cos_tilt_max = if flying {
+            self.cos_tilt_max
+        } else {
+            self.cos_tilt_max_lnd
+        };
         // Velocity derivative for the D term, low-passed as MPC_VELD_LP does.
         if let Some(prev) = self.vel_prev {
             let raw = (s.vel_ned_m_s - prev) / dt;
@@ -391,7 +486,16 @@ impl Controller {
             vel_sp.y *= p.mpc_xy_vel_max / vxy;
         }
         if vel_sp.z.is_finite() {
-            vel_sp.z = vel_sp.z.clamp(-p.mpc_z_vel_max_up, p.mpc_z_vel_max_dn);
+            // PX4's constrain(v, -up, down), which during the takeoff ramp has -up above down
+            // and then demands the descent -up (clamp would panic there).
+            let up = speed_up.min(p.mpc_z_vel_max_up);
+            vel_sp.z = if vel_sp.z < -up {
+                -up
+            } else if vel_sp.z > p.mpc_z_vel_max_dn {
+                p.mpc_z_vel_max_dn
+            } else {
+                vel_sp.z
+            };
         }
 
         // Velocity PID on the axes that have a velocity setpoint, plus acceleration feed-forward.
@@ -415,10 +519,15 @@ impl Controller {
         } else {
             V3::new(0.0, 0.0, 1.0)
         };
-        let tilt_max = p.mpc_tiltmax_air_deg.to_radians();
+        let tilt_max = if flying {
+            p.mpc_tiltmax_air_deg
+        } else {
+            p.mpc_tiltmax_lnd_deg
+        }
+        .to_radians();
         let up = V3::new(0.0, 0.0, 1.0);
         // Tilted beyond the limit: the angle to up exceeds it, i.e. its cosine is below the limit's.
-        if body_z.dot(&up) < self.cos_tilt_max {
+        if body_z.dot(&up) < cos_tilt_max {
             let rot_axis = up.cross(&body_z);
             if rot_axis.norm() > 1e-9 {
                 let rot = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(rot_axis), tilt_max);
@@ -430,11 +539,11 @@ impl Controller {
         let hover = p.mpc_thr_hover;
         let thrust_ned_z = acc_sp.z * (hover / g) - hover;
         let cos_ned_body = up.dot(&body_z);
-        let collective = (thrust_ned_z / cos_ned_body).min(-p.mpc_thr_min);
+        let collective = (thrust_ned_z / cos_ned_body).min(-thr_min);
         let mut thr_sp = body_z * collective;
 
         // Vertical anti-windup, vertical priority with a horizontal margin, tracking anti-windup.
-        if (thr_sp.z >= -p.mpc_thr_min && vel_error.z >= 0.0) || (thr_sp.z <= -p.mpc_thr_max && vel_error.z <= 0.0) {
+        if (thr_sp.z >= -thr_min && vel_error.z >= 0.0) || (thr_sp.z <= -p.mpc_thr_max && vel_error.z <= 0.0) {
             vel_error.z = 0.0;
         }
         let thr_xy = (thr_sp.x.powi(2) + thr_sp.y.powi(2)).sqrt();
@@ -574,6 +683,13 @@ mod tests {
         }
     }
 
+    /// A controller past its takeoff, as a drone in the air has.
+    fn flying() -> Controller {
+        let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
+        c.preset_thrust(&V3::new(0.0, 0.0, -0.60));
+        c
+    }
+
     #[test]
     fn share_of_yaw_is_px4s_blend() {
         for psi in [-3.1, -1.0, 0.0, 0.4, 2.9f64] {
@@ -611,7 +727,7 @@ mod tests {
 
     #[test]
     fn at_the_setpoint_the_cascade_asks_for_hover_thrust_and_no_torque() {
-        let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
+        let mut c = flying();
         let out = c.update(&TrajectorySetpoint::position_yaw([0.0; 3], 0.0), &level_input());
         assert!((out.thrust - 0.60).abs() < 1e-9, "{out:?}");
         assert!(out.torque.norm() < 1e-9);
@@ -619,7 +735,7 @@ mod tests {
 
     #[test]
     fn setpoint_north_tilts_the_thrust_north() {
-        let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
+        let mut c = flying();
         c.update(&TrajectorySetpoint::position_yaw([1.0, 0.0, 0.0], 0.0), &level_input());
         let thr = c.thrust_setpoint();
         assert!(thr.x > 0.0 && thr.y.abs() < 1e-9, "{thr:?}");
@@ -630,7 +746,7 @@ mod tests {
 
     #[test]
     fn nan_position_with_velocity_feedforward_tracks_velocity() {
-        let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
+        let mut c = flying();
         let sp = TrajectorySetpoint {
             velocity: [0.0, 0.0, -1.0],
             ..TrajectorySetpoint::default()
@@ -642,7 +758,7 @@ mod tests {
 
     #[test]
     fn tilt_is_limited_to_tiltmax() {
-        let mut c = Controller::new(ControllerParams::px4_default(), 0.001);
+        let mut c = flying();
         let sp = TrajectorySetpoint {
             acceleration: [50.0, 0.0, 0.0],
             velocity: [f32::NAN; 3],
@@ -652,5 +768,41 @@ mod tests {
         let t = c.thrust_setpoint();
         let tilt = (t.x.hypot(t.y)).atan2(-t.z).to_degrees();
         assert!(tilt <= 45.0 + 1e-6, "{tilt}");
+    }
+
+    #[test]
+    fn after_arming_no_thrust_for_the_spool_up_then_the_takeoff_ramps_the_climb() {
+        let p = ControllerParams::px4_default();
+        let mut c = Controller::new(p.clone(), 0.001);
+        let up = TrajectorySetpoint::position_yaw([0.0, 0.0, -2.0], 0.0);
+        let mut grounded = level_input();
+        grounded.landed = true;
+        let mut t = 0.0;
+        let mut step = |c: &mut Controller, until_s: f64, s: &ControlInput| {
+            let mut out = c.update(&up, s);
+            while t < until_s {
+                out = c.update(&up, s);
+                t += 0.001;
+            }
+            out
+        };
+        // COM_SPOOLUP_TIME: a setpoint 2 m up asks for nothing yet.
+        assert_eq!(step(&mut c, p.com_spoolup_time_s - 0.1, &grounded).thrust, 0.0);
+        // The ramp's upward speed limit starts at -g / MPC_Z_VEL_P_ACC and crosses zero
+        // 0.45 of MPC_TKO_RAMP_T in: no climb is asked for before that.
+        let zero_at_s = p.com_spoolup_time_s
+            + p.mpc_tko_ramp_t_s * (9.80665 / p.mpc_z_vel_p_acc) / (9.80665 / p.mpc_z_vel_p_acc + p.mpc_z_vel_max_up);
+        step(&mut c, zero_at_s - 0.05, &level_input());
+        assert!(c.thrust_setpoint().z > -p.mpc_thr_hover, "{:?}", c.thrust_setpoint());
+        step(&mut c, zero_at_s + 0.5, &level_input());
+        assert!(c.thrust_setpoint().z < -p.mpc_thr_hover, "{:?}", c.thrust_setpoint());
+        // After the ramp it flies: the tilt limit is MPC_TILTMAX_AIR, and a landing ends it.
+        step(&mut c, p.com_spoolup_time_s + p.mpc_tko_ramp_t_s + 0.1, &level_input());
+        assert_eq!(c.takeoff, TakeoffState::Flight);
+        let here = TrajectorySetpoint::position_yaw([0.0; 3], 0.0);
+        for _ in 0..100 {
+            c.update(&here, &grounded);
+        }
+        assert_eq!(c.takeoff, TakeoffState::ReadyForTakeoff);
     }
 }
