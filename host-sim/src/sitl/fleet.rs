@@ -8,6 +8,7 @@
 //! booting) nothing is waited for. Without lockstep (a Pixhawk in HITL runs on its own clock) the
 //! fleet paces itself to the wall clock and takes whatever answers have come.
 
+use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -17,7 +18,7 @@ use super::sensors::{HilSensors, Home, SensorNoise};
 use super::transport::{Transport, sitl_port};
 use crate::px4::frame::{Encoder, FrameDecoder, Received};
 use crate::px4::truth::{BodyTruth, DroneTruth, Truth};
-use crate::world::World;
+use crate::world::{RigidBody, World};
 
 /// One simulator step: PX4 SITL's IMU rate (`IMU_INTEG_RATE` 250 Hz in `px4-rc.simulator`).
 pub const STEP_US: u64 = 4000;
@@ -320,6 +321,10 @@ pub struct SitlFleet {
     world: World,
     autopilots: Vec<Autopilot>,
     sensors: HilSensors,
+    /// `effects.sensor_latency_s` in steps, and each drone's states over it (newest last): PX4's
+    /// sensors read the drone as it was then, so its EKF lags the truth.
+    latency_steps: usize,
+    history: Vec<VecDeque<RigidBody>>,
     timing: Timing,
     time_us: u64,
     started: Option<(Instant, u64)>,
@@ -354,8 +359,11 @@ impl SitlFleet {
             cfg.seed ^ 0x5177,
             unix_start_us,
         );
+        let latency_steps = (cfg.sensors.odometry_latency_s * 1e6 / STEP_US as f64).round() as usize;
         Ok(Self {
             time_us: world.time_us(),
+            history: vec![VecDeque::with_capacity(latency_steps + 1); drones],
+            latency_steps,
             world,
             autopilots,
             sensors,
@@ -421,8 +429,19 @@ impl SitlFleet {
         let dt_s = STEP_US as f64 * 1e-6;
         for ap in self.autopilots.iter_mut().filter(|a| !a.gone) {
             self.messages.clear();
+            let truth = self.world.drone(ap.drone);
+            let sensed = if self.latency_steps == 0 {
+                truth
+            } else {
+                let past = &mut self.history[ap.drone];
+                past.push_back(truth.clone());
+                if past.len() > self.latency_steps + 1 {
+                    past.pop_front();
+                }
+                past.front().unwrap_or(truth)
+            };
             self.sensors
-                .sample(ap.drone, t, self.world.drone(ap.drone), dt_s, &mut self.messages);
+                .sample(ap.drone, t, sensed, truth, dt_s, &mut self.messages);
             self.bytes.clear();
             for m in &self.messages {
                 ap.encoder.push(m, None, &mut self.bytes);
@@ -510,22 +529,59 @@ mod tests {
     use std::net::TcpStream;
 
     fn one_drone_world() -> World {
-        let scenario = Scenario::from_toml_str(
-            "[mission]\ndrones = 1\n[world]\nload_mass_kg = 0.2\nstart = \"ground\"\n",
-            "fleet.rs",
-        )
-        .unwrap();
+        world_with("")
+    }
+
+    fn world_with(effects: &str) -> World {
+        let text = format!("[mission]\ndrones = 1\n[world]\nload_mass_kg = 0.2\nstart = \"ground\"\n{effects}");
+        let scenario = Scenario::from_toml_str(&text, "fleet.rs").unwrap();
         World::new(WorldConfig::from_scenario(&scenario)).unwrap()
     }
 
+    /// Flies at full thrust for 2 s after the first answer; the GNSS altitude's lag behind the
+    /// truth in the last 0.5 s, m.
+    fn gnss_lag_climbing(world: World) -> f64 {
+        let (port, l) = listener();
+        let px4 = fake_px4(port, 1.0, usize::MAX, true);
+        let ap = Autopilot::new("fake PX4", 0, Transport::accept(&l, Duration::from_secs(5)).unwrap());
+        let mut fleet = SitlFleet::new(world, vec![ap], Timing::lockstep(None)).unwrap();
+        step_until_answered(&mut fleet);
+        for _ in 0..500 {
+            fleet.step().unwrap();
+        }
+        drop(fleet);
+        let (_, altitudes) = px4.join().unwrap();
+        let last: Vec<f64> = altitudes
+            .iter()
+            .rev()
+            .take(5)
+            .map(|(g, t)| f64::from(t - g) * 1e-3)
+            .collect();
+        last.iter().sum::<f64>() / last.len() as f64
+    }
+
+    #[test]
+    fn sensor_latency_delays_what_px4_senses_and_not_the_truth() {
+        let none = gnss_lag_climbing(one_drone_world());
+        let lagged = gnss_lag_climbing(world_with("[effects]\nsensor_latency_s = 0.1\n"));
+        // RTK noise of 1 cm without latency; climbing at 5-10 m/s, 0.1 s is half a metre or more.
+        assert!(none.abs() < 0.05, "{none}");
+        assert!(lagged > 0.4, "{lagged}");
+    }
+
+    /// What the stand-in PX4 saw: the sensor stamps it answered, and each GNSS altitude beside
+    /// the ground truth's of the same step (mm above sea level).
+    type Seen = (Vec<u64>, Vec<(i32, i32)>);
+
     /// A stand-in for PX4's simulator_mavlink: connects, and answers the first `answers`
     /// HIL_SENSOR with armed motor outputs `u`; then hangs up, or with `stay` reads on until the
-    /// fleet hangs up. Returns the sensor time stamps it answered.
-    fn fake_px4(port: u16, u: f32, answers: usize, stay: bool) -> std::thread::JoinHandle<Vec<u64>> {
+    /// fleet hangs up.
+    fn fake_px4(port: u16, u: f32, answers: usize, stay: bool) -> std::thread::JoinHandle<Seen> {
         std::thread::spawn(move || {
             let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
             let (mut dec, mut enc) = (FrameDecoder::new(), Encoder::new(1, 1));
             let (mut buf, mut got, mut stamps) = ([0u8; 4096], Vec::new(), Vec::new());
+            let (mut gps_alt, mut altitudes) = (None, Vec::new());
             loop {
                 let n = s.read(&mut buf).unwrap_or(0);
                 if n == 0 || (!stay && stamps.len() >= answers) {
@@ -534,6 +590,15 @@ mod tests {
                 got.clear();
                 dec.push(&buf[..n], None, &mut got);
                 for r in &got {
+                    match &r.message {
+                        MavMessage::HIL_GPS(g) => gps_alt = Some(g.alt),
+                        MavMessage::HIL_STATE_QUATERNION(q) => {
+                            if let Some(alt) = gps_alt.take() {
+                                altitudes.push((alt, q.alt));
+                            }
+                        }
+                        _ => {}
+                    }
                     if let (MavMessage::HIL_SENSOR(h), true) = (&r.message, stamps.len() < answers) {
                         stamps.push(h.time_usec);
                         let mut controls = [0.0f32; 16];
@@ -550,7 +615,7 @@ mod tests {
                     }
                 }
             }
-            stamps
+            (stamps, altitudes)
         })
     }
 
@@ -587,7 +652,7 @@ mod tests {
         let climbed = z0 - fleet.world().drone(0).pos_ned_m.z;
         let armed = fleet.autopilots()[0].armed();
         drop(fleet);
-        let stamps = px4.join().unwrap();
+        let (stamps, _) = px4.join().unwrap();
         // PX4's clock: one stamp per 4 ms step, none skipped or repeated.
         assert!(stamps.len() as u64 >= 500 && stamps.len() as u64 <= steps0 + 500);
         assert!(stamps.windows(2).all(|w| w[1] - w[0] == STEP_US), "{:?}", &stamps[..5]);

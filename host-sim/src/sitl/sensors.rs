@@ -179,9 +179,18 @@ impl HilSensors {
     }
 
     /// Drone `i`'s messages at `t_us` (µs, nonzero: PX4's clock follows it), `dt_s` after the
-    /// last call; the IMU's specific force is the mean acceleration over that interval, as a
-    /// delta-velocity IMU measures it.
-    pub fn sample(&mut self, i: usize, t_us: u64, body: &RigidBody, dt_s: f64, out: &mut Vec<MavMessage>) {
+    /// last call: the sensors read `body` (the drone as it was a latency ago, for the
+    /// `sensor_latency_s` effect), the ground truth reads `truth`. The IMU's specific force is the
+    /// mean acceleration over the interval, as a delta-velocity IMU measures it.
+    pub fn sample(
+        &mut self,
+        i: usize,
+        t_us: u64,
+        body: &RigidBody,
+        truth: &RigidBody,
+        dt_s: f64,
+        out: &mut Vec<MavMessage>,
+    ) {
         let rng = &mut self.rng;
         let n = self.noise;
         let s = &mut self.drones[i];
@@ -266,7 +275,7 @@ impl HilSensors {
             }));
         }
         if due(&mut s.next_truth_us, t_us, TRUTH_PERIOD_US) {
-            out.push(ground_truth(&self.home, t_us, body, &acc_ned));
+            out.push(ground_truth(&self.home, t_us, truth, &acc_ned));
         }
     }
 }
@@ -292,6 +301,8 @@ fn cm_i16(v: f64) -> i16 {
     (v * 100.0).round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
 }
 
+/// The truth PX4 logs; its acceleration is the sensed one (PX4's ground-truth topics do not
+/// carry it).
 fn ground_truth(home: &Home, t_us: u64, body: &RigidBody, acc_ned: &V3) -> MavMessage {
     let q: &UnitQuaternion<f64> = &body.att;
     let (lat, lon, alt) = home.geodetic(&body.pos_ned_m);
@@ -343,7 +354,7 @@ mod tests {
     fn a_drone_at_rest_feels_gravity_up_and_the_local_field() {
         let mut s = HilSensors::new(1, Home::PX4_DEFAULT, SensorNoise::NONE, 9.81, 1, 0);
         let mut out = Vec::new();
-        s.sample(0, 4000, &body(), 0.004, &mut out);
+        s.sample(0, 4000, &body(), &body(), 0.004, &mut out);
         let imu = sensor(&out);
         assert_eq!((imu.xacc, imu.yacc), (0.0, 0.0));
         assert!((imu.zacc + 9.81).abs() < 1e-6, "FRD z points down: {}", imu.zacc);
@@ -361,7 +372,7 @@ mod tests {
         b.att = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
         b.refresh_frames();
         let mut out = Vec::new();
-        s.sample(0, 4000, &b, 0.004, &mut out);
+        s.sample(0, 4000, &b, &b, 0.004, &mut out);
         let imu = sensor(&out);
         // Facing east, magnetic north (3.35 deg east of true) is on the left: -y in FRD.
         let heading = -f64::from(imu.ymag).atan2(f64::from(imu.xmag));
@@ -403,7 +414,7 @@ mod tests {
         // The second second at 250 Hz: the first reports of all come at the first sample.
         for t_us in (1..=500u64).map(|k| k * 4000) {
             out.clear();
-            s.sample(0, t_us, &body(), 0.004, &mut out);
+            s.sample(0, t_us, &body(), &body(), 0.004, &mut out);
             if t_us <= 1_000_000 {
                 continue;
             }
