@@ -233,10 +233,7 @@ fn fly(opts: &DemoOptions, log_dir: &Path) -> anyhow::Result<Flight> {
         AutopilotKind::Emulated => {
             Simulator::Emulated(RealtimeSim::spawn(Fleet::new(world, ptys)?, Some(camera), TICK)?)
         }
-        AutopilotKind::Px4Sitl(px4_opts) => {
-            eprintln!("slung-hil demo: starting {n} PX4 SITL instances (they take about 30 s to be ready to arm)");
-            Simulator::Px4(px4::Px4Run::start(px4_opts, world, camera, TICK)?)
-        }
+        AutopilotKind::Px4Sitl(px4_opts) => Simulator::Px4(px4::Px4Run::start(px4_opts, world, camera, TICK)?),
     };
 
     let exe = std::env::current_exe().context("finding this executable to re-run as the daemons")?;

@@ -86,6 +86,9 @@ impl Px4Run {
     pub fn start(opts: &Px4Options, world: World, camera: CameraFeed, truth_period: Duration) -> anyhow::Result<Self> {
         let n = u16::try_from(world.drone_count()).context("drone count")?;
         let runtime = Px4Runtime::resolve(opts.dir.as_deref())?;
+        eprintln!(
+            "slung-hil demo: starting {n} PX4 SITL instances (each is ready to arm a few simulated seconds after it connects)"
+        );
         let params = airframe::px4_params(&world.config().drone, world.config().gravity_m_s2);
         let listeners = listen_for_instances(0, n).context("the simulator ports PX4 connects to")?;
         let work = tempfile::Builder::new()
