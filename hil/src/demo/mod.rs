@@ -10,7 +10,8 @@
 //! 5. [`record`] scores the flight; [`report`] writes `summary.json` and `report.md`, [`plots`]
 //!    the PNGs; [`progress`] shows it live.
 //!
-//! Faults for the failure tests come from `--fault` ([`fault`]).
+//! Faults for the failure tests come from `--fault` ([`fault`]). With `--autopilot px4-sitl`
+//! ([`px4`]) real PX4 SITL processes fly the world in step 2 instead, and the daemons talk to them.
 
 pub mod daemons;
 pub mod fault;
