@@ -1,11 +1,16 @@
 //! Real PX4 v1.15.4 SITL (from `../shared/px4`) flying our world: the whole demo mission with
-//! three PX4 processes in lockstep at twice real time, judged from its `summary.json`.
+//! three PX4 processes in lockstep at twice real time, judged from its `summary.json`, and an
+//! interrupted one, which must leave no PX4 behind.
 
 use std::io::{BufRead, BufReader, Read};
 use std::process::{Command, Stdio};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+
+/// Both tests start PX4 instances 0-2, whose ports are fixed: one at a time.
+static PX4_PORTS: Mutex<()> = Mutex::new(());
 
 /// The phases in the order some drone first reached them.
 const MISSION: [&str; 8] = [
@@ -21,6 +26,7 @@ const MISSION: [&str; 8] = [
 
 #[test]
 fn the_mission_flies_on_three_px4_sitl_processes_at_twice_real_time() {
+    let _ports = PX4_PORTS.lock().unwrap_or_else(|p| p.into_inner());
     let out = tempfile::tempdir().unwrap();
     let started = Instant::now();
     let status = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
@@ -75,6 +81,7 @@ fn the_mission_flies_on_three_px4_sitl_processes_at_twice_real_time() {
 
 #[test]
 fn ctrl_c_stops_every_px4_it_started() {
+    let _ports = PX4_PORTS.lock().unwrap_or_else(|p| p.into_inner());
     let out = tempfile::tempdir().unwrap();
     let mut demo = Command::new(env!("CARGO_BIN_EXE_slung-hil"))
         .args(["demo", "--autopilot", "px4-sitl", "--speed-factor", "2", "--out"])
