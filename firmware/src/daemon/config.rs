@@ -537,6 +537,19 @@ timeout_s = 30.0
     }
 
     #[test]
+    fn clock_rate_defaults_to_one_and_is_range_checked() {
+        assert_eq!(DaemonConfig::from_toml(GOOD).expect("valid config").clock.rate, 1.0);
+        let at = |rate: &str| format!("{GOOD}\n[clock]\nrate = {rate}\n");
+        assert_eq!(
+            DaemonConfig::from_toml(&at("2.0")).expect("valid config").clock.rate,
+            2.0
+        );
+        for bad in ["0.0", "0.05", "25.0", "nan", "inf"] {
+            assert_eq!(key_of_error(&at(bad)), "clock.rate", "rate = {bad}");
+        }
+    }
+
+    #[test]
     fn a_gcs_forward_keeps_the_streams_qgroundcontrol_shows() {
         let rate = |c: &DaemonConfig, id: u16| {
             c.core

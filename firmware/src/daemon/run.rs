@@ -499,3 +499,26 @@ fn event(e: &Event, now_us: u64, log: &mut UlogSink) {
     };
     log.text(level, now_us, &text);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_faster_clock_counts_faster_and_maps_back_to_the_same_instant() {
+        let start = Instant::now();
+        let one = Clock { start, rate: 1.0 };
+        let two = Clock { start, rate: 2.0 };
+        let later = start + Duration::from_millis(1500);
+        assert_eq!(one.us_at(later), 1_500_001);
+        assert_eq!(two.us_at(later), 3_000_001);
+        for clock in [one, two] {
+            let back = clock.instant_at(clock.us_at(later));
+            assert!(
+                back.max(later) - back.min(later) < Duration::from_micros(1),
+                "{:?}",
+                back - start
+            );
+        }
+    }
+}

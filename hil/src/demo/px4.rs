@@ -10,6 +10,7 @@ use anyhow::Context;
 use serde::Serialize;
 use slung_host_sim::px4::CameraFeed;
 use slung_host_sim::sitl::airframe;
+use slung_host_sim::sitl::transport::sitl_port;
 use slung_host_sim::sitl::{SitlFleet, SitlSim, Timing, accept_instances, listen_for_instances};
 use slung_host_sim::world::World;
 
@@ -101,25 +102,14 @@ impl Px4Run {
                 "slung-hil demo: PX4 instance {}: pid {}, simulator TCP 127.0.0.1:{}, offboard UDP {}",
                 i.instance,
                 i.pid(),
-                4560 + i.instance,
+                sitl_port(i.instance).unwrap_or(0),
                 OFFBOARD_PORT + i.instance
             );
         }
         let autopilots = match accept_instances(listeners, CONNECT_TIMEOUT) {
             Ok(a) => a,
             Err(e) => {
-                let exited: Vec<String> = instances
-                    .iter_mut()
-                    .filter_map(|i| (!i.running()).then_some(i))
-                    .map(|i| {
-                        format!(
-                            "PX4 instance {} exited ({}), see {}",
-                            i.instance,
-                            fmt_exit(i.exit),
-                            i.console.display()
-                        )
-                    })
-                    .collect();
+                let exited: Vec<String> = instances.iter_mut().filter_map(exit_note).collect();
                 return Err(anyhow::anyhow!(
                     "{e}{}",
                     if exited.is_empty() {
@@ -154,17 +144,7 @@ impl Px4Run {
         if let Some(e) = self.sim.error() {
             return Some(e);
         }
-        self.instances
-            .iter_mut()
-            .find_map(|i| (!i.running()).then_some(i))
-            .map(|i| {
-                format!(
-                    "PX4 instance {} exited ({}); its console: {}",
-                    i.instance,
-                    fmt_exit(i.exit),
-                    i.console.display()
-                )
-            })
+        self.instances.iter_mut().find_map(exit_note)
     }
 
     /// Stops the world and PX4, and keeps PX4's logs in `out/px4/`.
@@ -215,6 +195,15 @@ fn relative(p: &Path, base: &Path) -> String {
     p.strip_prefix(base).unwrap_or(p).display().to_string()
 }
 
-fn fmt_exit(exit: Option<std::process::ExitStatus>) -> String {
-    exit.map_or("unknown status".to_string(), |s| s.to_string())
+/// What to say of an instance that has exited; `None` while it runs.
+fn exit_note(i: &mut Px4Instance) -> Option<String> {
+    if i.running() {
+        return None;
+    }
+    let status = i.exit.map_or("unknown status".to_string(), |s| s.to_string());
+    Some(format!(
+        "PX4 instance {} exited ({status}); its console: {}",
+        i.instance,
+        i.console.display()
+    ))
 }

@@ -36,12 +36,6 @@ impl Px4Instance {
         crate::process::still_running(&mut self.child, &mut self.exit)
     }
 
-    /// SIGINT (PX4 shuts down and closes its log), SIGKILL after `grace`. In lockstep PX4 shuts
-    /// down on its simulated clock: keep the simulator stepping meanwhile.
-    pub fn stop(&mut self, grace: Duration) {
-        stop_all(std::slice::from_mut(self), grace);
-    }
-
     fn interrupt(&mut self) {
         if self.running()
             && let Ok(pid) = i32::try_from(self.pid())
@@ -93,7 +87,9 @@ impl Drop for Px4Instance {
     }
 }
 
-/// SIGINT to every instance, then SIGKILL to those still running after `grace`.
+/// SIGINT to every instance (PX4 shuts down and closes its log), then SIGKILL to those still
+/// running after `grace`. In lockstep PX4 shuts down on its simulated clock: keep the simulator
+/// stepping meanwhile.
 pub fn stop_all(instances: &mut [Px4Instance], grace: Duration) {
     for i in instances.iter_mut() {
         i.interrupt();

@@ -158,7 +158,9 @@ fn frame_boundary(bytes: &[u8], start: usize, max: usize) -> usize {
     end
 }
 
-fn frame_len(b: &[u8]) -> Option<usize> {
+/// The length of the MAVLink 1 or 2 frame starting `b`, once its header has arrived; `None` if
+/// `b` does not start with a frame's start byte or the header is still short.
+pub(crate) fn frame_len(b: &[u8]) -> Option<usize> {
     match (b.first()?, b.get(1)?) {
         (0xFD, len) => {
             let flags = *b.get(2)?;

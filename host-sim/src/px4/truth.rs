@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::fleet::Fleet;
-use crate::world::RigidBody;
+use crate::world::{RigidBody, World};
 
 /// One body's true state (NED, FRD, q w-x-y-z).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -50,28 +50,47 @@ pub struct Truth {
     pub drones: Vec<DroneTruth>,
 }
 
+/// What the world does not know of a drone: its autopilot's view.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AutopilotTruth {
+    pub armed: bool,
+    pub nav_state: u8,
+    pub link_cut: bool,
+}
+
 impl Truth {
     pub fn of(fleet: &Fleet) -> Self {
-        let world = fleet.world();
-        let drones = (0..fleet.len())
+        Self::of_world(fleet.world(), fleet.time_us(), |i| {
+            let id = (i + 1) as u8;
+            let (armed, nav_state) = fleet
+                .vehicle(id)
+                .map_or((false, 0), |v| (v.commander.armed(), v.commander.nav_state()));
+            AutopilotTruth {
+                armed,
+                nav_state,
+                link_cut: fleet.link_cut(id),
+            }
+        })
+    }
+
+    /// The world's bodies at `time_us`, with drone `i`'s autopilot state from `autopilot(i)`.
+    pub fn of_world(world: &World, time_us: u64, autopilot: impl Fn(usize) -> AutopilotTruth) -> Self {
+        let drones = (0..world.drone_count())
             .map(|i| {
-                let id = (i + 1) as u8;
-                let (armed, nav_state) = fleet
-                    .vehicle(id)
-                    .map_or((false, 0), |v| (v.commander.armed(), v.commander.nav_state()));
+                let a = autopilot(i);
                 DroneTruth {
-                    vehicle: id,
+                    vehicle: (i + 1) as u8,
                     body: BodyTruth::of(world.drone(i)),
-                    armed,
+                    armed: a.armed,
                     landed: world.landed(i),
-                    nav_state,
+                    nav_state: a.nav_state,
                     cable_tension_n: world.cable_tension(i).load_end_n,
-                    link_cut: fleet.link_cut(id),
+                    link_cut: a.link_cut,
                 }
             })
             .collect();
         Self {
-            time_us: fleet.time_us(),
+            time_us,
             load: BodyTruth::of(world.load()),
             drones,
         }

@@ -17,7 +17,8 @@ use mavlink::dialects::common::MavMessage;
 use super::sensors::{HilSensors, Home, SensorNoise};
 use super::transport::{Transport, sitl_port};
 use crate::px4::frame::{Encoder, FrameDecoder, Received};
-use crate::px4::truth::{BodyTruth, DroneTruth, Truth};
+use crate::px4::links::frame_len;
+use crate::px4::truth::{AutopilotTruth, Truth};
 use crate::world::{RigidBody, World};
 
 /// One simulator step: PX4 SITL's IMU rate (`IMU_INTEG_RATE` 250 Hz in `px4-rc.simulator`).
@@ -131,22 +132,24 @@ impl FrameSplitter {
         let mut start = 0;
         while start < self.buf.len() {
             let b = &self.buf[start..];
-            let len = match b[0] {
-                0xFD if b.len() >= 3 => 12 + usize::from(b[1]) + if b[2] & 1 != 0 { 13 } else { 0 },
-                0xFE if b.len() >= 2 => 8 + usize::from(b[1]),
-                0xFD | 0xFE => break,
-                _ => {
-                    start += 1;
-                    continue;
-                }
-            };
-            if b.len() < len {
-                break;
+            if !matches!(b[0], 0xFD | 0xFE) {
+                start += 1;
+                continue;
             }
+            let Some(len) = frame_len(b).filter(|len| *len <= b.len()) else {
+                break;
+            };
             frame(&b[..len]);
             start += len;
         }
         self.buf.drain(..start);
+    }
+}
+
+fn closed(name: &str, source: std::io::Error) -> SitlError {
+    SitlError::Closed {
+        name: name.to_string(),
+        source,
     }
 }
 
@@ -160,10 +163,10 @@ pub struct Autopilot {
     forward: Option<Forward>,
     armed: bool,
     controls: [f64; 4],
-    answered: bool,
     /// In lockstep: the sensor time stamp whose answer is awaited (PX4 stamps its answer with
     /// its clock, which that sensor message set, so an answer at or after it is the one).
     awaiting_us: Option<u64>,
+    /// HIL_ACTUATOR_CONTROLS received; none yet means PX4 is still booting.
     answers: u64,
     /// Its link closed while the fleet was stopping (PX4 shutting down): skipped from then on.
     gone: bool,
@@ -185,7 +188,6 @@ impl Autopilot {
             forward: None,
             armed: false,
             controls: [0.0; 4],
-            answered: false,
             awaiting_us: None,
             answers: 0,
             gone: false,
@@ -199,10 +201,6 @@ impl Autopilot {
         self
     }
 
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
     pub fn armed(&self) -> bool {
         self.armed
     }
@@ -212,17 +210,10 @@ impl Autopilot {
         self.controls
     }
 
-    fn closed(&self, source: std::io::Error) -> SitlError {
-        SitlError::Closed {
-            name: self.name.clone(),
-            source,
-        }
-    }
-
     /// Reads what has arrived; takes actuator answers, forwards the rest.
     fn poll(&mut self, buf: &mut [u8], received: &mut Vec<Received>) -> Result<(), SitlError> {
         loop {
-            let n = self.transport.recv(buf).map_err(|e| self.closed(e))?;
+            let n = self.transport.recv(buf).map_err(|e| closed(&self.name, e))?;
             if n == 0 {
                 break;
             }
@@ -242,7 +233,6 @@ impl Autopilot {
                     for (c, v) in self.controls.iter_mut().zip(a.controls) {
                         *c = f64::from(v).clamp(0.0, 1.0);
                     }
-                    self.answered = true;
                     self.answers += 1;
                     if self.awaiting_us.is_some_and(|t| a.time_usec >= t) {
                         self.awaiting_us = None;
@@ -253,19 +243,14 @@ impl Autopilot {
         if let Some(f) = &mut self.forward {
             while let Ok((n, from)) = f.socket.recv_from(buf) {
                 f.peer = from;
-                if let Err(source) = self.transport.send(&buf[..n]) {
-                    return Err(SitlError::Closed {
-                        name: self.name.clone(),
-                        source,
-                    });
-                }
+                self.transport.send(&buf[..n]).map_err(|e| closed(&self.name, e))?;
             }
         }
         Ok(())
     }
 
     fn check_alive(&self, timing: &Timing) -> Result<(), SitlError> {
-        let (since, limit) = if self.answered {
+        let (since, limit) = if self.answers > 0 {
             (self.last_heard.elapsed(), timing.silence_timeout)
         } else {
             (self.connected_at.elapsed(), timing.boot_timeout)
@@ -280,9 +265,8 @@ impl Autopilot {
     }
 }
 
-/// Accepts PX4 SITL instances `first_instance..first_instance + count` on their simulator ports;
-/// instance `first_instance + k` flies drone `k`. Bind first ([`listen_for_instances`]), then start
-/// PX4, then accept.
+/// Accepts each PX4 SITL instance on its bound simulator port; the k-th listener's instance flies
+/// drone `k`. Bind first ([`listen_for_instances`]), then start PX4, then accept.
 pub fn accept_instances(
     listeners: Vec<(u16, std::net::TcpListener)>,
     timeout: Duration,
@@ -447,9 +431,9 @@ impl SitlFleet {
                 ap.encoder.push(m, None, &mut self.bytes);
             }
             match ap.transport.send(&self.bytes) {
-                Ok(()) => ap.awaiting_us = (self.timing.lockstep && ap.answered).then_some(t),
+                Ok(()) => ap.awaiting_us = (self.timing.lockstep && ap.answers > 0).then_some(t),
                 Err(_) if self.stopping => ap.gone = true,
-                Err(e) => return Err(ap.closed(e)),
+                Err(e) => return Err(closed(&ap.name, e)),
             }
         }
         self.collect_answers()?;
@@ -496,26 +480,13 @@ impl SitlFleet {
         Ok(())
     }
 
-    /// The world's true state, with each drone's arming as its autopilot reports it.
+    /// The world's true state, with each drone's arming as its autopilot reports it (the
+    /// simulator link does not carry PX4's navigation state).
     pub fn truth(&self) -> Truth {
-        let w = &self.world;
-        let drones = (0..w.drone_count())
-            .map(|i| DroneTruth {
-                vehicle: (i + 1) as u8,
-                body: BodyTruth::of(w.drone(i)),
-                armed: self.autopilots.iter().any(|a| a.drone == i && a.armed),
-                landed: w.landed(i),
-                // The simulator link does not carry PX4's navigation state.
-                nav_state: 0,
-                cable_tension_n: w.cable_tension(i).load_end_n,
-                link_cut: false,
-            })
-            .collect();
-        Truth {
-            time_us: self.time_us,
-            load: BodyTruth::of(w.load()),
-            drones,
-        }
+        Truth::of_world(&self.world, self.time_us, |i| AutopilotTruth {
+            armed: self.autopilots.iter().any(|a| a.drone == i && a.armed),
+            ..AutopilotTruth::default()
+        })
     }
 }
 

@@ -213,6 +213,9 @@ pub struct Controller {
     cos_tilt_max_lnd: f64,
 }
 
+/// PX4's CONSTANTS_ONE_G, which its position controller scales thrust with.
+const ONE_G: f64 = 9.80665;
+
 fn finite_or(v: f32) -> Option<f64> {
     if v.is_finite() { Some(f64::from(v)) } else { None }
 }
@@ -357,7 +360,7 @@ impl Controller {
     /// thrust vector `thrust_ned` (normalised, NED; e.g. (0, 0, -0.6) to hover). At rest the cascade
     /// gives thr = (h / g)(acc - g z), so the integrators must hold acc = (g / h) thr + g z.
     pub fn preset_thrust(&mut self, thrust_ned: &V3) {
-        let g = 9.80665;
+        let g = ONE_G;
         let h = self.p.mpc_thr_hover;
         self.vel_int = thrust_ned * (g / h) + V3::new(0.0, 0.0, g);
         self.thr_sp = *thrust_ned;
@@ -387,7 +390,7 @@ impl Controller {
         if self.takeoff == TakeoffState::Flight && s.landed {
             self.takeoff = TakeoffState::ReadyForTakeoff;
         }
-        let vz_init = -9.80665 / p.mpc_z_vel_p_acc.max(0.01);
+        let vz_init = -ONE_G / p.mpc_z_vel_p_acc.max(0.01);
         match self.takeoff {
             TakeoffState::Spoolup | TakeoffState::ReadyForTakeoff => vz_init,
             TakeoffState::Rampup => {
@@ -445,7 +448,7 @@ impl Controller {
         }
         let sp = &sp;
         let p = &self.p;
-        let g = 9.80665;
+        let g = ONE_G;
         let thr_min = if flying { p.mpc_thr_min } else { 0.0 };
         let cos_tilt_max = if flying {
             self.cos_tilt_max
@@ -791,7 +794,7 @@ mod tests {
         // The ramp's upward speed limit starts at -g / MPC_Z_VEL_P_ACC and crosses zero
         // 0.45 of MPC_TKO_RAMP_T in: no climb is asked for before that.
         let zero_at_s = p.com_spoolup_time_s
-            + p.mpc_tko_ramp_t_s * (9.80665 / p.mpc_z_vel_p_acc) / (9.80665 / p.mpc_z_vel_p_acc + p.mpc_z_vel_max_up);
+            + p.mpc_tko_ramp_t_s * (ONE_G / p.mpc_z_vel_p_acc) / (ONE_G / p.mpc_z_vel_p_acc + p.mpc_z_vel_max_up);
         step(&mut c, zero_at_s - 0.05, &level_input());
         assert!(c.thrust_setpoint().z > -p.mpc_thr_hover, "{:?}", c.thrust_setpoint());
         step(&mut c, zero_at_s + 0.5, &level_input());

@@ -110,6 +110,12 @@ impl Mixer {
     }
 }
 
+/// The rotor speed command for a thrust fraction `u` (the motor saturates it at `wmax`): a linear
+/// thrust model, so `u` of full thrust needs `wmax sqrt(u)`.
+fn rotor_speed_for(wmax: f64, u: f64) -> f64 {
+    wmax * u.max(0.0).sqrt()
+}
+
 /// Propulsion: four motors and their forces.
 #[derive(Debug, Clone)]
 pub struct Propulsion {
@@ -138,8 +144,7 @@ impl Propulsion {
             (None, _) => [0.0; 4],
             (Some(o), Some((prev, cmd))) if prev == *o => cmd,
             (Some(o), _) => {
-                // Linear thrust model: commanded thrust fraction u needs w = wmax sqrt(u).
-                let cmd = self.mixer.mix(o).map(|u| wmax * u.max(0.0).sqrt());
+                let cmd = self.mixer.mix(o).map(|u| rotor_speed_for(wmax, u));
                 self.last = Some((*o, cmd));
                 cmd
             }
@@ -155,7 +160,7 @@ impl Propulsion {
         let wmax = self.params.max_rotor_speed_rad_s;
         self.last = None;
         for (m, u) in self.motors.iter_mut().zip(fractions) {
-            m.step(wmax * u.clamp(0.0, 1.0).sqrt());
+            m.step(rotor_speed_for(wmax, *u));
         }
     }
 

@@ -423,7 +423,8 @@ impl World {
         self.units[i].landed
     }
 
-    /// Drone `i`'s collective thrust setpoint (0..1); zero while disarmed.
+    /// Drone `i`'s collective thrust setpoint (0..1) from the built-in cascade; zero while disarmed
+    /// and while an external flight stack drives the motors ([`World::set_actuators`]).
     pub fn thrust_setpoint(&self, i: usize) -> f64 {
         let u = &self.units[i];
         if u.armed { u.propulsion.thrust_setpoint() } else { 0.0 }
